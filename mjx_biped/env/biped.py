@@ -1,0 +1,319 @@
+"""The walking environment: Brax ``Env`` API on the MJX (JAX) pipeline.
+
+One control step (100 Hz) = ``n_substeps`` (10) MuJoCo steps of 1 ms. The action ``[-1, 1]^nu`` (7 with
+``torso_actuation="world"``: torso, right hip, knee, ankle, left hip, knee, ankle; 6 without the torso) is
+scaled by the max torques and low-pass filtered every substep: ``tau = g target + (1 - g) tau_prev``.
+
+World-frame quantities (all terrains): ``x_m`` = torso CoM x (qpos[0]); ``height_m`` = torso CoM z minus
+``terrain.ground_height`` at that x (the height above the terrain directly under the torso); ``pitch`` =
+qpos[2], relative to the world vertical; speed for the reward = finite difference of the torso CoM x over the
+control step (10 ms); ``v_com`` in the observation = the torso CoM's instantaneous x velocity (qvel[0]).
+
+Per-environment episode parameters (chosen at reset, fixed for the episode, all in ``state.info``):
+commanded speed (a constant, or a profile of ``command_knots`` knots every ``command_knot_dt_s`` seconds,
+linearly interpolated), ramp angle (plane terrain: the floor's ``geom_quat`` is set per environment inside
+the vmapped step), noisy-plane row and amplitude (noisy terrain: ``hfield_data`` is set per environment).
+``reset(rng)`` draws them from the config's distributions; ``reset(rng, speed_mps=..., ...)`` sets them.
+
+``state.info``: ``phase`` (reference phase, cycles; advanced each step by ctrl_dt / period(current command)),
+``progress`` (training progress p in [0, 1] for the imitation decay; the trainer overwrites it), ``step``
+(control steps since reset), ``truncation`` (1.0 on the step that reaches the episode length without
+termination), ``time_s``, ``speed_cmd_mps``, ``speed_knots_mps``, ``ramp_rad``, ``terrain_id``,
+``terrain_amplitude_m``, ``tau_nm`` (filtered torques of the last substep), ``action_prev``, ``q_prev``,
+``rng``. ``state.done`` = terminated or truncated (no auto-reset here; the trainer resets).
+``state.metrics``: ``reward/<term>`` for every term of ``rewards.TERMS``, ``x_m``, ``height_m``,
+``speed_mps`` (finite difference), ``speed_cmd_mps``, ``pitch_rad``, ``terminated``, ``gait_phase``,
+``force_right_n``, ``force_left_n``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Optional
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from brax.envs.base import Env, State
+from mujoco import mjx
+
+from mjx_biped import model as model_lib
+from mjx_biped import terrain as terrain_lib
+from mjx_biped.env import observation as obs_lib
+from mjx_biped.env import rewards as rew
+from mjx_biped.env.config import EnvConfig
+from mjx_biped.gait import fourier
+from mjx_biped.gait import reference as ref_lib
+
+# Joint limits of the MJCF (JOINT_NAMES order); RSI clips reference angles to these, 1 mrad inside.
+_RSI_LIMIT_MARGIN_RAD = 1e-3
+
+
+class BipedEnv(Env):
+    """Planar biped walking at a commanded speed, imitating the gait generator's reference."""
+
+    def __init__(self, config: Optional[EnvConfig] = None, generator=None, **overrides):
+        if config is None:
+            config = EnvConfig(**overrides)
+        elif overrides:
+            config = dataclasses.replace(config, **overrides)
+        if not isinstance(config, EnvConfig):
+            raise TypeError(f"config must be an EnvConfig, got {type(config).__name__}")
+        self.config = cfg = config
+        self.generator = ref_lib.load_default() if generator is None else generator
+
+        hfield = terrain_lib.HFIELD if cfg.terrain == "noisy" else None
+        self.mj_model = model_lib.load_model(cfg.torso_actuation, hfield)
+        if abs(self.mj_model.opt.timestep - cfg.sim_dt_s) > 1e-12:
+            raise ValueError(f"EnvConfig.sim_dt_s={cfg.sim_dt_s} differs from the MJCF timestep "
+                             f"{self.mj_model.opt.timestep}")
+        self.index = model_lib.ModelIndex.of(self.mj_model)
+        self._actuated = np.array(model_lib.actuated_joints(cfg.torso_actuation))
+        self._max_torque = jnp.asarray(np.asarray(cfg.max_torque_nm)[self._actuated], jnp.float32)
+        self.mx = mjx.put_model(self.mj_model, impl="jax")
+        self._jnt_range = np.asarray(self.mj_model.jnt_range[2:], np.float32)  # [7, 2], JOINT_NAMES order
+        self._sphere_geoms = self.index.foot_geoms.reshape(-1)           # [8], right 4 then left 4
+        self._legs = jnp.asarray(cfg.leg_lengths_m, jnp.float32)
+        if cfg.terrain == "noisy":
+            table, _ = terrain_lib.noisy_plane_table()
+            self._terrain_table = jnp.asarray(table, jnp.float32)
+            self._default_terrain_id = terrain_lib.terrain_id(cfg.noisy_realisation, cfg.noisy_resolution_m)
+        else:
+            self._terrain_table = None
+            self._default_terrain_id = 0
+        self._contact_map()
+
+    # ------------------------------------------------------------------ static structure
+    def _contact_map(self):
+        """Static maps from MJX's contact list to the 8 foot spheres and the 2 feet."""
+        # geom ids of MJX's contact list are fixed by the model; one jitted collision pass reads them
+        # (an eager mjx.forward takes about a minute on CPU)
+        c = jax.jit(mjx.collision)(self.mx, mjx.make_data(self.mx))._impl.contact
+        geom = np.asarray(c.geom)
+        if np.any(np.asarray(c.dim) != 3) or self.mx.opt.cone != mjx.ConeType.PYRAMIDAL:
+            raise ValueError("the contact-force decoding expects condim 3 contacts and the pyramidal cone")
+        floor = self.index.floor_geom
+        ncon = geom.shape[0]
+        con_sphere = np.zeros((ncon, 8), np.float32)
+        for i, (g1, g2) in enumerate(geom):
+            other = g2 if g1 == floor else g1
+            if floor not in (g1, g2) or other not in self._sphere_geoms:
+                raise ValueError(f"unexpected contact pair {(g1, g2)}: only foot spheres may touch the ground")
+            con_sphere[i, list(self._sphere_geoms).index(other)] = 1.0
+        self._con_sphere = jnp.asarray(con_sphere)
+        self._efc_rows = jnp.asarray(np.asarray(c.efc_address)[:, None] + np.arange(4)[None])  # pyramid edges
+        self._ncon = ncon
+
+    # ------------------------------------------------------------------ Brax Env properties
+    @property
+    def observation_size(self) -> int:
+        return obs_lib.OBS_SIZE
+
+    @property
+    def action_size(self) -> int:
+        return int(self._actuated.size)
+
+    @property
+    def backend(self) -> str:
+        return "mjx"
+
+    @property
+    def dt(self) -> float:
+        return self.config.ctrl_dt_s
+
+    # ------------------------------------------------------------------ per-environment terrain
+    def terrain_profile(self, info):
+        """The env's height profile ``[N_SAMPLES]`` (noisy terrain) or None."""
+        if self._terrain_table is None:
+            return None
+        return self._terrain_table[info["terrain_id"]] * info["terrain_amplitude_m"]
+
+    def ground_height(self, info, x_m):
+        return terrain_lib.ground_height(x_m, info["ramp_rad"], self.terrain_profile(info))
+
+    def model_for(self, info) -> mjx.Model:
+        """The MJX model with this environment's terrain (batched leaves under vmap)."""
+        m = self.mx
+        if self._terrain_table is None:
+            quat = terrain_lib.floor_quat(info["ramp_rad"]).astype(m.geom_quat.dtype)
+            return m.replace(geom_quat=m.geom_quat.at[self.index.floor_geom].set(quat))
+        data = model_lib.hfield_data_from_profile(self.terrain_profile(info), 2, terrain_lib.HFIELD.offset_m)
+        data = data.astype(m.hfield_data.dtype)
+        return m.replace(hfield_data=data)
+
+    # ------------------------------------------------------------------ reference
+    def command(self, info, time_s):
+        knots = info["speed_knots_mps"]
+        t_knots = jnp.arange(knots.shape[0], dtype=jnp.float32) * self.config.command_knot_dt_s
+        return jnp.interp(time_s, t_knots, knots)
+
+    def _coefficients(self, speed_mps):
+        """The generator's cycle for ``speed_mps``: (re, im, period_s); one network evaluation."""
+        return ref_lib.coefficients(self.generator, speed_mps, self._legs)
+
+    def _reference(self, coeffs, phase):
+        """(q_ref_t, q_ref_{t+1}, q_ref_{t+10}, qdot_ref_t) at ``phase`` (cycles) from ``_coefficients``."""
+        re, im, period = coeffs
+        phases = phase + jnp.array([0.0, 1.0, 10.0]) * (self.config.ctrl_dt_s / period)
+        q, dq = fourier.evaluate(re[None], im[None], phases)
+        return q[0], q[1], q[2], dq[0] / period
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, rng: jax.Array, speed_mps=None, ramp_rad=None, speed_profile_mps=None, terrain_id=None,
+              terrain_amplitude_m=None, phase=None, progress=None) -> State:
+        """Start an episode. Unbatched (vmap it); every keyword overrides the config's draw for this env:
+        ``speed_mps`` constant command, or ``speed_profile_mps`` ``[command_knots]``; ``ramp_rad`` (plane
+        terrain); ``terrain_id`` (row of ``terrain.noisy_plane_table``) and ``terrain_amplitude_m`` (noisy
+        terrain); ``phase`` the RSI phase in cycles; ``progress`` the initial training progress."""
+        cfg = self.config
+        rng, k_speed, k_ramp, k_phase = jax.random.split(rng, 4)
+        K = cfg.command_knots
+        if speed_profile_mps is not None:
+            knots = jnp.asarray(speed_profile_mps, jnp.float32)
+            if knots.shape != (K,):
+                raise ValueError(f"speed_profile_mps has shape {knots.shape}, expected ({K},) = (command_knots,)")
+        else:
+            if speed_mps is None:
+                lo, hi = cfg.speed_range_mps
+                speed_mps = jax.random.uniform(k_speed, (), minval=lo, maxval=hi)
+            knots = jnp.full((K,), speed_mps, jnp.float32)
+        if ramp_rad is None:
+            lo, hi = np.deg2rad(cfg.ramp_range_deg)
+            ramp_rad = jax.random.uniform(k_ramp, (), minval=lo, maxval=hi)
+        if cfg.terrain == "noisy":
+            ramp_rad = 0.0  # noisy planes are not tilted
+        info = {
+            "ramp_rad": jnp.asarray(ramp_rad, jnp.float32),
+            "terrain_id": jnp.asarray(self._default_terrain_id if terrain_id is None else terrain_id, jnp.int32),
+            "terrain_amplitude_m": jnp.asarray(cfg.noisy_amplitude_m if terrain_amplitude_m is None
+                                               else terrain_amplitude_m, jnp.float32),
+            "speed_knots_mps": knots,
+        }
+        v_cmd = knots[0]
+        coeffs = self._coefficients(v_cmd)
+        period = coeffs[2]
+        if phase is None:
+            if cfg.rsi:
+                span = 1.0 if cfg.rsi_window_s == 0 else jnp.minimum(cfg.rsi_window_s / period, 1.0)
+                phase = jax.random.uniform(k_phase, ()) * span
+            else:
+                phase = jnp.zeros(())
+        phase = jnp.mod(jnp.asarray(phase, jnp.float32), 1.0)
+        q_ref_tuple = self._reference(coeffs, phase)
+        q_ref, _, _, qd_ref = q_ref_tuple
+
+        q7 = jnp.concatenate([jnp.zeros(1), q_ref])
+        q7 = jnp.clip(q7, self._jnt_range[:, 0] + _RSI_LIMIT_MARGIN_RAD, self._jnt_range[:, 1] - _RSI_LIMIT_MARGIN_RAD)
+        qd7 = jnp.concatenate([jnp.zeros(1), qd_ref])
+        m = self.model_for(info)
+        qpos = jnp.concatenate([jnp.zeros(2), q7]).astype(jnp.float32)
+        d0 = mjx.kinematics(m, mjx.make_data(m).replace(qpos=qpos))
+        z_low = d0.geom_xpos[self._sphere_geoms, 2] - model_lib.CONTACT_SPHERE_RADIUS_M
+        ground = self.ground_height(info, d0.geom_xpos[self._sphere_geoms, 0])
+        z_root = cfg.spawn_clearance_m - jnp.min(z_low - ground)
+        qpos = qpos.at[model_lib.ROOT_Z].set(z_root)
+        qvel = jnp.concatenate([jnp.zeros(2), qd7]).astype(jnp.float32)
+        data = mjx.kinematics(m, mjx.make_data(m).replace(qpos=qpos, qvel=qvel))
+
+        nu = self.action_size
+        info.update({
+            "rng": rng, "phase": phase, "time_s": jnp.zeros(()), "step": jnp.zeros((), jnp.int32),
+            "speed_cmd_mps": v_cmd, "progress": jnp.asarray(0.0 if progress is None else progress, jnp.float32),
+            "truncation": jnp.zeros(()), "tau_nm": jnp.zeros((nu,)), "action_prev": jnp.zeros((7,)),
+            "q_prev": q7,
+        })
+        obs = self._observation(data, info, q7, q_ref_tuple)
+        metrics = {f"reward/{k}": jnp.zeros(()) for k in rew.TERMS}
+        metrics.update(self._state_metrics(data, info, speed_mps=jnp.zeros(())))
+        metrics.update({"terminated": jnp.zeros(()), "gait_phase": jnp.zeros(()),
+                        "force_right_n": jnp.zeros(()), "force_left_n": jnp.zeros(())})
+        return State(pipeline_state=data, obs=obs, reward=jnp.zeros(()), done=jnp.zeros(()),
+                     metrics=metrics, info=info)
+
+    # ------------------------------------------------------------------ step
+    def step(self, state: State, action: jax.Array) -> State:
+        cfg = self.config
+        info = dict(state.info)
+        m = self.model_for(info)
+        action = jnp.clip(jnp.asarray(action, jnp.float32), -1.0, 1.0)
+        target = action * self._max_torque
+        g = cfg.torque_filter_gain
+        data0 = state.pipeline_state
+        x_prev = data0.qpos[model_lib.ROOT_X]
+        q_prev = data0.qpos[model_lib.QPOS_JOINTS]
+
+        def substep(carry, _):
+            d, tau = carry
+            tau = g * target + (1.0 - g) * tau
+            d = mjx.step(m, d.replace(ctrl=tau))
+            return (d, tau), None
+
+        (data, tau), _ = jax.lax.scan(substep, (data0, info["tau_nm"]), None, length=cfg.n_substeps)
+
+        time_s = info["time_s"] + cfg.ctrl_dt_s
+        v_cmd = self.command(info, time_s)
+        coeffs = self._coefficients(v_cmd)
+        phase = ref_lib.advance_phase(info["phase"], coeffs[2], cfg.ctrl_dt_s)
+        q_ref_tuple = self._reference(coeffs, phase)
+        q_ref, _, _, qd_ref = q_ref_tuple
+
+        qpos, qvel = data.qpos, data.qvel
+        q7, qd7 = qpos[model_lib.QPOS_JOINTS], qvel[model_lib.QPOS_JOINTS]
+        x = qpos[model_lib.ROOT_X]
+        height = qpos[model_lib.ROOT_Z] - self.ground_height(info, x)
+        pitch = qpos[model_lib.QPOS_JOINTS.start]
+        speed = (x - x_prev) / cfg.ctrl_dt_s
+        force, count = self.foot_contacts(data)
+        foot_pos = data.xipos[np.array(self.index.foot_bodies)]                         # [2, 3]
+        clearance = foot_pos[:, 2] - self.ground_height(info, foot_pos[:, 0])
+
+        finite = jnp.all(jnp.isfinite(qpos)) & jnp.all(jnp.isfinite(qvel))
+        is_term = rew.terminated(height, pitch, cfg) | ~finite
+        terms = rew.terms(q_ref - q7[1:], qd_ref - qd7[1:], height, pitch, force, count, clearance, speed, v_cmd,
+                          tau, cfg)
+        reward = rew.total(terms, info["progress"], is_term, cfg)
+        reward = jnp.where(finite, reward, cfg.termination_reward)
+
+        step_count = info["step"] + 1
+        truncation = (step_count >= cfg.episode_steps) & ~is_term
+        action7 = jnp.zeros((7,)).at[self._actuated].set(action)
+        info.update({"phase": phase, "time_s": time_s, "step": step_count, "speed_cmd_mps": v_cmd,
+                     "truncation": truncation.astype(jnp.float32), "tau_nm": tau, "action_prev": action7,
+                     "q_prev": q_prev})
+        obs = self._observation(data, info, q_prev, q_ref_tuple)
+        obs = jnp.where(finite, obs, 0.0)
+        metrics = {f"reward/{k}": v.astype(jnp.float32) for k, v in terms.items()}
+        metrics.update(self._state_metrics(data, info, speed_mps=speed))
+        metrics.update({"terminated": is_term.astype(jnp.float32),
+                        "gait_phase": rew.gait_phase(force, cfg.contact_force_threshold_n).astype(jnp.float32),
+                        "force_right_n": force[0], "force_left_n": force[1]})
+        done = (is_term | truncation).astype(jnp.float32)
+        return state.replace(pipeline_state=data, obs=obs, reward=reward.astype(jnp.float32), done=done,
+                             metrics=metrics, info=info)
+
+    # ------------------------------------------------------------------ helpers
+    def foot_contacts(self, data):
+        """(normal force ``[2]`` N, active contact-point count ``[2]``) of the (right, left) foot.
+        Normal force of a pyramidal condim-3 contact = the sum of its 4 pyramid-edge forces; a contact point
+        (sphere) is active when one of its contacts penetrates (dist < 0)."""
+        c = data._impl.contact
+        f_con = jnp.sum(data._impl.efc_force[self._efc_rows], axis=-1)                  # [ncon]
+        f_sphere = f_con @ self._con_sphere                                                # [8]
+        pen = (c.dist < 0).astype(jnp.float32)
+        active = (pen @ self._con_sphere) > 0                                              # [8]
+        force = f_sphere.reshape(2, 4).sum(axis=1)
+        count = active.reshape(2, 4).sum(axis=1).astype(jnp.float32)
+        return force, count
+
+    def _observation(self, data, info, q_prev, q_ref_tuple):
+        q_ref, q_ref1, q_ref10, qd_ref = q_ref_tuple
+        q7, qd7 = data.qpos[model_lib.QPOS_JOINTS], data.qvel[model_lib.QPOS_JOINTS]
+        return obs_lib.build(info["speed_cmd_mps"], info["ramp_rad"], data.qvel[model_lib.ROOT_X], q_prev, q7,
+                             q_ref, q_ref1, q_ref10, info["action_prev"], qd7, qd_ref)
+
+    def _state_metrics(self, data, info, speed_mps):
+        x = data.qpos[model_lib.ROOT_X]
+        return {"x_m": x, "height_m": data.qpos[model_lib.ROOT_Z] - self.ground_height(info, x),
+                "pitch_rad": data.qpos[model_lib.QPOS_JOINTS.start], "speed_mps": jnp.asarray(speed_mps, jnp.float32),
+                "speed_cmd_mps": info["speed_cmd_mps"]}

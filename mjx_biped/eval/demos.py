@@ -1,0 +1,305 @@
+"""The paper's four demos (and the joint-trajectory and video walks) as grids of trials.
+
+A demo is a grid of named axes, the trials axis last; its N = prod(shape) trials run as one batched rollout
+(``mjx_biped.eval.rollout``), trial i being grid cell ``np.unravel_index(i, shape)``. Each demo says which
+environment it needs (``terrain``: "plane" for flat ground and ramps, "noisy" for the height-field planes),
+its per-trial reset parameters and duration, and how its traces become results (through
+``mjx_biped.eval.metrics``, the one place where the metrics are defined).
+
+Grids (``full`` = the Table-1 evaluation; ``quick`` = a CPU smoke grid of the same shape of computation):
+
+  velocity  commanded speed 0.1..2.1 m/s (41, authors' grid; paper: 0-2.2) x 5 trials, flat, 5 s
+            (1 s warm-up + 4 s measured; authors: 4 s from t = 0).
+  rotation  ramp -15..+15 deg (31) x speed 0.2..2.0 m/s (10, authors' grid) x 3 trials, 5 s.
+  noisy     plane NP0/NP1 x resolution gamma {0.25, 0.5, 1, 2} m x amplitude 1..20 cm (20, paper; authors
+            1..19) x speed 0.2..2.0 m/s (10, authors) x 3 trials, until 10 m or 20 s.
+  tracking  one episode (x trials, 1 by default): command 0.4 m/s for 2 s, up to 2.0 m/s at 0.2 m/s^2, 2 s at
+            2.0, back down to 0.4 m/s (20 s, knots every 1 s, linear in between).
+  joints    flat, 1.2 m/s, 5 trials, 8 s: joint angles against the gait phase after a 2 s warm-up.
+  videos    one walk per terrain kind at 1.0 m/s (flat, ramp +5 deg, NP0 gamma 0.5 m amplitude 5 cm), 10 s.
+
+Trials differ only by their reset: the environment draws the reference start phase per trial from the
+policy's training config (RSI: uniform over the configured window; without RSI every trial starts at phase 0
+and the trials of a cell are identical, the policy and physics being deterministic).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable
+
+import numpy as np
+
+from mjx_biped import terrain as terrain_lib
+from mjx_biped.eval import metrics as M
+
+TERRAINS = ("plane", "noisy")
+
+# Tracking profile (knots every TRACKING_KNOT_DT_S seconds). The plane environment of an evaluation uses these
+# knots for every demo (constant commands are constant knot vectors), so one compiled rollout serves all.
+TRACKING_KNOT_DT_S = 1.0
+
+
+def tracking_profile(low=0.4, high=2.0, hold_s=2, ramp_s=8) -> np.ndarray:
+    up = np.linspace(low, high, ramp_s + 1)
+    return np.concatenate([np.full(hold_s, low), up, np.full(hold_s - 1, high), up[::-1]]).astype(np.float64)
+
+
+@dataclasses.dataclass(frozen=True)
+class Demo:
+    """One demo grid. ``axes``: ((name, values), ...) with "trial" last; ``duration_s``: episode length;
+    ``summarise(demo, traces, dt_s)`` -> results dict."""
+    name: str
+    terrain: str
+    axes: tuple
+    duration_s: float
+    description: str
+    warmup_s: float = 0.0
+    keep: tuple = ()                      # extra traces to keep on the host ("qpos", "phase")
+    stop_on_goal: bool = False            # early stop once every trial fell or reached the goal
+    profile_mps: tuple | None = None      # tracking: knot values
+
+    def __post_init__(self):
+        if self.terrain not in TERRAINS:
+            raise ValueError(f"demo {self.name!r}: terrain {self.terrain!r} is not one of {TERRAINS}")
+        names = [a[0] for a in self.axes]
+        if not names or names[-1] != "trial" or len(set(names)) != len(names):
+            raise ValueError(f"demo {self.name!r}: axes {names} must be unique with 'trial' last")
+        for name, values in self.axes:
+            if len(values) < 1:
+                raise ValueError(f"demo {self.name!r}: axis {name!r} is empty")
+        if not self.duration_s > 0 or not 0 <= self.warmup_s < self.duration_s:
+            raise ValueError(f"demo {self.name!r}: need duration_s > warmup_s >= 0, got {self.duration_s}, "
+                             f"{self.warmup_s}")
+        if "ramp_deg" in names:
+            terrain_lib.check_ramp_deg(self.axis("ramp_deg"), f"demo {self.name!r} ramp")
+
+    # ---------------------------------------------------------------- grid
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return tuple(len(v) for _, v in self.axes)
+
+    @property
+    def size(self) -> int:
+        return int(np.prod(self.shape))
+
+    @property
+    def axis_names(self) -> tuple[str, ...]:
+        return tuple(a[0] for a in self.axes)
+
+    def axis(self, name):
+        for n, v in self.axes:
+            if n == name:
+                return np.asarray(v)
+        raise KeyError(f"demo {self.name!r} has no axis {name!r} (axes: {self.axis_names})")
+
+    def cell_values(self) -> dict[str, np.ndarray]:
+        """Every axis's value for each of the N trials (C order, trial fastest). ``{name: [N]}``."""
+        idx = np.unravel_index(np.arange(self.size), self.shape)
+        return {name: np.asarray(values)[i] for (name, values), i in zip(self.axes, idx)}
+
+    def n_steps(self, dt_s: float) -> int:
+        return int(round(self.duration_s / dt_s))
+
+    # ---------------------------------------------------------------- resets
+    def reset_params(self, n_knots: int) -> dict[str, np.ndarray]:
+        """Per-trial reset arguments of ``BipedEnv.reset``: ``speed_profile_mps [N, K]``, ``ramp_rad [N]``,
+        ``terrain_id [N]``, ``terrain_amplitude_m [N]``."""
+        c = self.cell_values()
+        N = self.size
+        if self.profile_mps is not None:
+            prof = np.asarray(self.profile_mps, float)
+            if prof.size != n_knots:
+                raise ValueError(f"demo {self.name!r}: profile has {prof.size} knots, the environment {n_knots}")
+            speed = np.broadcast_to(prof, (N, n_knots))
+        else:
+            speed = np.repeat(np.asarray(c["speed_mps"], float)[:, None], n_knots, axis=1)
+        ramp = np.deg2rad(c["ramp_deg"]) if "ramp_deg" in c else np.zeros(N)
+        if "plane" in c:
+            tid = np.array([terrain_lib.terrain_id(p, float(g)) for p, g in zip(c["plane"], c["resolution_m"])])
+            amp = np.asarray(c["amplitude_m"], float)
+        else:
+            tid, amp = np.zeros(N, int), np.zeros(N)
+        return {"speed_profile_mps": speed.astype(np.float32), "ramp_rad": ramp.astype(np.float32),
+                "terrain_id": tid.astype(np.int32), "terrain_amplitude_m": amp.astype(np.float32)}
+
+    def cells_index(self) -> tuple[np.ndarray, int]:
+        """(cell index of every trial ``[N]``, number of cells): the grid without its trials axis."""
+        n_trials = self.shape[-1]
+        return np.arange(self.size) // n_trials, self.size // n_trials
+
+    # ---------------------------------------------------------------- early stop
+    def finished(self, x_m, terminated) -> np.ndarray:
+        """True for trials whose results can no longer change (used to stop the rollout early)."""
+        if self.stop_on_goal:
+            return M.done_for_goal(x_m, terminated, M.GOAL_M)
+        return M.fall_step(terminated) <= np.shape(terminated)[1] - 1
+
+    # ---------------------------------------------------------------- results
+    def summarise(self, traces: dict, dt_s: float) -> dict:
+        return SUMMARISERS[self.name](self, traces, dt_s)
+
+
+# -------------------------------------------------------------------------------------------- summaries
+def _velocity(demo: Demo, tr, dt):
+    n, w = demo.n_steps(dt), int(round(demo.warmup_s / dt))
+    v = M.mean_speed(tr["x_m"], dt, w, n)
+    ok = M.survived(tr["terminated"], n)
+    cell, n_cells = demo.cells_index()
+    mean, sd, count = M.group_mean(v, ok, cell, n_cells)
+    cmd = demo.axis("speed_mps")
+    mse, n_all_fell = M.velocity_mse(mean, cmd)
+    return {"scalars": {"velocity_mse": mse, "n_cells_all_fell": n_all_fell, "survival": float(ok.mean()),
+                        "within_band_fraction": float(M.within_band(mean, cmd).mean())},
+            "arrays": {"speed_cmd_mps": cmd, "speed_realised_mps": mean, "speed_sd_mps": sd,
+                       "n_survived": count, "trial_speed_mps": v.reshape(demo.shape),
+                       "trial_survived": ok.reshape(demo.shape)}}
+
+
+def _rotation(demo: Demo, tr, dt):
+    n = demo.n_steps(dt)
+    s = M.rotation_success(tr["x_m"], tr["terminated"], n)
+    cell, n_cells = demo.cells_index()
+    rule = M.cell_rule_success(s, cell, n_cells, max_failures=1)
+    grid = s.reshape(demo.shape)
+    return {"scalars": {"success_rotation": float(s.mean()), "success_cell_rule": float(rule.mean())},
+            "arrays": {"ramp_deg": demo.axis("ramp_deg"), "speed_mps": demo.axis("speed_mps"),
+                       "trial_success": grid, "success_vs_angle": grid.mean(axis=(1, 2)),
+                       "success_vs_angle_speed": grid.mean(axis=2)}}
+
+
+def _noisy(demo: Demo, tr, dt):
+    n = demo.n_steps(dt)
+    x, term = tr["x_m"], tr["terminated"]
+    s = M.goal_success(x, term, n, M.GOAL_M).reshape(demo.shape)
+    r = M.max_range(x, term, n, M.RANGE_CAP_M).reshape(demo.shape)
+    cell_range = r.max(axis=-1)                                            # [plane, gamma, amp, speed]
+    planes = list(demo.axis("plane"))
+    scalars, arrays = {}, {"trial_success": s, "trial_range_m": r, "cell_range_m": cell_range,
+                           "amplitude_m": demo.axis("amplitude_m"), "resolution_m": demo.axis("resolution_m"),
+                           "speed_mps": demo.axis("speed_mps")}
+    for i, p in enumerate(planes):
+        scalars[f"success_{p}"] = float(s[i].mean())
+        scalars[f"range_{p}"] = float(cell_range[i].mean())
+        arrays[f"range_vs_amplitude_{p}"] = cell_range[i].mean(axis=(0, 2))
+        arrays[f"range_vs_amplitude_resolution_{p}"] = cell_range[i].mean(axis=2)
+        arrays[f"success_vs_amplitude_{p}"] = s[i].mean(axis=(0, 2, 3))
+    arrays["planes"] = np.asarray(planes)
+    return {"scalars": scalars, "arrays": arrays}
+
+
+def _tracking(demo: Demo, tr, dt):
+    w = int(round(demo.warmup_s / dt))
+    win = int(round(M.TRACKING_WINDOW_S / dt))
+    e = M.tracking_errors(tr["x_m"], tr["terminated"], tr["speed_cmd_mps"], dt, win, w)
+    v = M.smoothed_speed(tr["x_m"], dt, win)
+    return {"scalars": {"tracking_rmse_mps": float(np.nanmean(e["rmse_mps"])),
+                        "tracking_mean_error_mps": float(np.nanmean(e["mean_error_mps"])),
+                        "tracking_fell_fraction": float(np.mean(e["fell"]))},
+            "arrays": {"time_s": np.arange(tr["x_m"].shape[1]) * dt, "speed_cmd_mps": tr["speed_cmd_mps"],
+                       "speed_actual_mps": v, "fall_step": M.fall_step(tr["terminated"])}}
+
+
+N_PHASE_BINS = 50
+
+
+def _joints(demo: Demo, tr, dt):
+    """Joint angles (rad, JOINT_NAMES order) binned by reference phase over the steps after the warm-up and
+    before any fall: per-bin mean and SD over all cycles of all trials."""
+    w = int(round(demo.warmup_s / dt))
+    q = tr["qpos"][:, :, 2:9]                                              # [N, T+1, 7]
+    phase = tr["phase"]
+    T = q.shape[1] - 1
+    t = np.arange(T + 1)[None, :]
+    ok = (t >= w) & (t < M.fall_step(tr["terminated"])[:, None])
+    b = np.minimum((phase * N_PHASE_BINS).astype(int), N_PHASE_BINS - 1)
+    qs, bs = q[ok], b[ok]
+    mean = np.full((N_PHASE_BINS, 7), np.nan)
+    sd = np.full((N_PHASE_BINS, 7), np.nan)
+    for k in range(N_PHASE_BINS):
+        sel = qs[bs == k]
+        if len(sel):
+            mean[k], sd[k] = sel.mean(axis=0), sel.std(axis=0)
+    return {"scalars": {"joints_steps_used": int(ok.sum())},
+            "arrays": {"phase": (np.arange(N_PHASE_BINS) + 0.5) / N_PHASE_BINS, "q_mean_rad": mean,
+                       "q_sd_rad": sd, "speed_mps": demo.axis("speed_mps")}}
+
+
+def _videos(demo: Demo, tr, dt):
+    return {"scalars": {}, "arrays": {"qpos": tr["qpos"], "fall_step": M.fall_step(tr["terminated"])}}
+
+
+SUMMARISERS: dict[str, Callable] = {"velocity": _velocity, "rotation": _rotation, "noisy": _noisy,
+                                    "tracking": _tracking, "joints": _joints, "videos_plane": _videos,
+                                    "videos_noisy": _videos}
+
+DEMOS = ("velocity", "rotation", "noisy", "tracking", "joints", "videos")
+TABLE_DEMOS = ("velocity", "rotation", "noisy")
+
+
+# -------------------------------------------------------------------------------------------- grids
+def _trials(n):
+    return ("trial", np.arange(int(n)))
+
+
+def make_demos(names=DEMOS, quick: bool = False, trials: int | None = None) -> list[Demo]:
+    """The demo grids by name ("videos" gives two: one on the plane env, one on the noisy env)."""
+    bad = sorted(set(names) - set(DEMOS))
+    if bad:
+        raise ValueError(f"unknown demo(s) {bad}; known: {', '.join(DEMOS)}")
+    if trials is not None and (int(trials) != trials or trials < 1):
+        raise ValueError(f"trials={trials} must be an integer >= 1")
+    out = []
+    tr = lambda default: _trials(trials if trials is not None else default)
+    for name in names:
+        if name == "velocity":
+            speeds = np.linspace(0.1, 2.1, 5 if quick else 41)
+            out.append(Demo("velocity", "plane", (("speed_mps", speeds), tr(1 if quick else 5)),
+                            duration_s=3.0 if quick else 5.0, warmup_s=1.0 if quick else M.VELOCITY_WARMUP_S,
+                            description="flat ground, commanded vs realised speed"))
+        elif name == "rotation":
+            angles = np.array([-15.0, 0.0, 15.0]) if quick else np.linspace(-15, 15, 31)
+            speeds = np.array([0.6, 1.4]) if quick else np.linspace(0.2, 2.0, 10)
+            out.append(Demo("rotation", "plane", (("ramp_deg", angles), ("speed_mps", speeds),
+                                                  tr(1 if quick else 3)),
+                            duration_s=3.0 if quick else 5.0, description="ramps, survival and forward progress"))
+        elif name == "noisy":
+            planes = np.array(list(terrain_lib.REALISATIONS))
+            res = np.array([0.5]) if quick else np.array(terrain_lib.RESOLUTIONS_M)
+            amps = np.array([0.02, 0.10]) if quick else np.arange(1, 21) / 100.0
+            speeds = np.array([1.2]) if quick else np.linspace(0.2, 2.0, 10)
+            out.append(Demo("noisy", "noisy", (("plane", planes), ("resolution_m", res), ("amplitude_m", amps),
+                                               ("speed_mps", speeds), tr(1 if quick else 3)),
+                            duration_s=M.TIME_LIMIT_S, stop_on_goal=True,
+                            description="noisy planes NP0/NP1: reach 10 m within 20 s"))
+        elif name == "tracking":
+            prof = tracking_profile()
+            out.append(Demo("tracking", "plane", (tr(1),), duration_s=TRACKING_KNOT_DT_S * (prof.size - 1),
+                            warmup_s=2.0, profile_mps=tuple(prof.tolist()),
+                            description="one episode, command ramps 0.4 -> 2.0 -> 0.4 m/s"))
+        elif name == "joints":
+            out.append(Demo("joints", "plane", (("speed_mps", np.array([1.2])), tr(2 if quick else 5)),
+                            duration_s=4.0 if quick else 8.0, warmup_s=2.0, keep=("qpos", "phase"),
+                            description="joint angles vs gait phase at 1.2 m/s, flat"))
+        elif name == "videos":
+            d = 4.0 if quick else 10.0
+            out.append(Demo("videos_plane", "plane", (("ramp_deg", np.array([0.0, 5.0])),
+                                                      ("speed_mps", np.array([1.0])), _trials(1)),
+                            duration_s=d, keep=("qpos",), description="walks for the videos: flat and ramp"))
+            out.append(Demo("videos_noisy", "noisy", (("plane", np.array(["NP0"])), ("resolution_m", np.array([0.5])),
+                                                      ("amplitude_m", np.array([0.05])),
+                                                      ("speed_mps", np.array([1.0])), _trials(1)),
+                            duration_s=d, keep=("qpos",), description="walk for the video: noisy plane"))
+    return out
+
+
+def video_walks(demo: Demo) -> list[dict]:
+    """Name and trial index of each walk of a videos demo, with the values needed to rebuild its terrain."""
+    c = demo.cell_values()
+    if demo.name == "videos_plane":
+        return [{"name": "flat" if a == 0 else f"ramp_{a:+.0f}deg", "index": i, "ramp_deg": float(a),
+                 "speed_mps": float(c["speed_mps"][i])} for i, a in enumerate(c["ramp_deg"])]
+    return [{"name": f"noisy_{c['plane'][i]}_gamma{c['resolution_m'][i]:g}m_{100 * c['amplitude_m'][i]:.0f}cm",
+             "index": i, "plane": str(c["plane"][i]), "resolution_m": float(c["resolution_m"][i]),
+             "amplitude_m": float(c["amplitude_m"][i]), "speed_mps": float(c["speed_mps"][i])}
+            for i in range(demo.size)]

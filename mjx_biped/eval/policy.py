@@ -1,0 +1,164 @@
+"""Policies for evaluation: a trained checkpoint restored through the ppo package, or an untrained one.
+
+Everything goes through ``mjx_biped.ppo``'s own pieces: ``configs.TrainConfig.from_dict`` for the run's
+config, ``networks.make_actor_critic`` for the networks, ``checkpoint.restore_params`` for the arrays, and
+``networks.make_inference_fn(deterministic=True)`` for the action (the distribution's mode = the clipped mean
+of the Gaussian) with the observation normaliser. A recurrent policy's hidden state is carried by the
+rollout and zeroed on the first step of every trial.
+
+A checkpoint path may be: a training run directory (holding ``checkpoints/``), an orbax checkpoint directory
+(holding numbered steps), or one numbered step inside it. ``find_checkpoints(dir)`` lists the checkpoints
+under ``assets/checkpoints/`` (or any directory): every sub-directory that is one of those.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import flax.serialization
+import jax
+import jax.numpy as jnp
+from brax.training.acme import running_statistics, specs
+
+from mjx_biped import ASSETS_DIR
+from mjx_biped import model as model_lib
+from mjx_biped.env import observation as obs_lib
+from mjx_biped.ppo import checkpoint as ckpt_lib
+from mjx_biped.ppo import networks as net_lib
+from mjx_biped.ppo.configs import CONFIGS, TrainConfig
+
+CHECKPOINTS_DIR = ASSETS_DIR / "checkpoints"
+
+
+@dataclasses.dataclass(frozen=True)
+class Policy:
+    """A deterministic policy: ``nets`` (static structure), ``params`` and ``normalizer`` (jit arguments).
+
+    ``config``: the training run's TrainConfig (its ``env_overrides`` define the environment the policy was
+    trained in; evaluation keeps them and replaces only the terrain, commands and durations).
+    ``label``: a display name; ``group``: checkpoints of one configuration (same name and torso mode) share it,
+    so figures can average over their seeds; ``source``: where it came from ("untrained (seed 0)" or a path).
+    """
+    nets: Any
+    params: Any
+    normalizer: Any
+    config: TrainConfig
+    label: str
+    group: str
+    source: str
+    step: int | None = None
+
+    @property
+    def env_overrides(self) -> dict:
+        return dict(self.config.env_overrides)
+
+    @property
+    def torso_actuation(self) -> str:
+        return self.env_overrides.get("torso_actuation", "world")
+
+    @property
+    def arch_key(self) -> tuple:
+        """Policies with equal keys share compiled rollouts (parameters are arguments, not constants)."""
+        return (self.nets.config, self.nets.observation_size, self.nets.action_size,
+                self.config.ppo.normalize_observations)
+
+    def apply_fn(self):
+        """``(norm, params, carry, obs[B, D], reset[B]) -> (carry, action[B, nu])``, deterministic."""
+        return net_lib.make_inference_fn(self.nets, deterministic=True)
+
+
+def _group(cfg: TrainConfig) -> str:
+    torso = cfg.env_overrides.get("torso_actuation", "world")
+    return f"{cfg.name} [torso={torso}]"
+
+
+def _build_nets(cfg: TrainConfig):
+    if cfg.env != "biped":
+        raise ValueError(f"the checkpoint was trained on env {cfg.env!r}; evaluation needs the biped env")
+    torso = cfg.env_overrides.get("torso_actuation", "world")
+    action_size = len(model_lib.actuated_joints(torso))
+    nets = net_lib.make_actor_critic(cfg.network, obs_lib.OBS_SIZE, action_size, cfg.ppo.normalize_observations)
+    return nets
+
+
+def _init_normalizer():
+    return running_statistics.init_state(specs.Array((obs_lib.OBS_SIZE,), jnp.dtype("float32")))
+
+
+def untrained(name: str = "config1", seed: int = 0, env_overrides: dict | None = None) -> Policy:
+    """A freshly initialised (untrained) policy of configuration ``name``: for tests and benchmarks only.
+    It goes through the same network builders and inference function as a restored checkpoint."""
+    from mjx_biped.ppo.configs import make_config
+    cfg = make_config(name, env_overrides=env_overrides)
+    nets = _build_nets(cfg)
+    params = nets.init(jax.random.PRNGKey(seed))
+    return Policy(nets, params, _init_normalizer(), cfg, label=f"untrained {name} (seed {seed})",
+                  group=f"untrained {_group(cfg)}", source=f"untrained (seed {seed})")
+
+
+def _checkpoint_dir(path: Path) -> tuple[Path, int | None]:
+    """(orbax manager directory, step or None for the latest) of a checkpoint path."""
+    if not path.exists():
+        raise FileNotFoundError(f"checkpoint {str(path)!r} does not exist")
+    if not path.is_dir():
+        raise ValueError(f"checkpoint {str(path)!r} is not a directory (expected a training run directory, "
+                         f"its checkpoints/ directory, or one numbered step)")
+    if (path / "checkpoints").is_dir():
+        return path / "checkpoints", None
+    if any(p.is_dir() and p.name.isdigit() for p in path.iterdir()):
+        return path, None
+    if path.name.isdigit():
+        return path.parent, int(path.name)
+    raise ValueError(f"{str(path)!r} holds no checkpoint (no checkpoints/ directory and no numbered step "
+                     f"directories)")
+
+
+def is_checkpoint(path) -> bool:
+    try:
+        _checkpoint_dir(Path(path))
+        return True
+    except (FileNotFoundError, ValueError):
+        return False
+
+
+def load(path, label: str | None = None) -> Policy:
+    """Restore a trained policy (parameters and normaliser) from a checkpoint path (see the module doc)."""
+    path = Path(path)
+    directory, step = _checkpoint_dir(path)
+    state, cfg_dict, step = ckpt_lib.restore_params(directory, step)
+    try:
+        cfg = TrainConfig.from_dict(cfg_dict)
+    except TypeError as e:
+        raise ValueError(f"{str(path)!r}: the checkpoint's config does not match this code's TrainConfig: {e}") \
+            from e
+    nets = _build_nets(cfg)
+    for key in ("params", "normalizer"):
+        if key not in state:
+            raise ValueError(f"{str(path)!r}: the checkpoint lacks {key!r} (has {sorted(state)})")
+    params_t = nets.init(jax.random.PRNGKey(0))
+    try:
+        params = flax.serialization.from_state_dict(params_t, state["params"])
+        normalizer = flax.serialization.from_state_dict(_init_normalizer(), state["normalizer"])
+    except (ValueError, KeyError, TypeError) as e:
+        raise ValueError(f"{str(path)!r}: the stored parameters do not fit network {cfg.network}: {e}") from e
+    shapes_ok = jax.tree.all(jax.tree.map(lambda a, b: jnp.shape(a) == jnp.shape(b), params_t, params))
+    if not shapes_ok:
+        raise ValueError(f"{str(path)!r}: parameter shapes differ from network {cfg.network}")
+    params = jax.tree.map(jnp.asarray, params)
+    normalizer = jax.tree.map(jnp.asarray, normalizer)
+    desc = CONFIGS.get(cfg.name, (None, None, cfg.name))[2]
+    return Policy(nets, params, normalizer, cfg, label=label or f"{path.name} ({cfg.name}, step {step})",
+                  group=_group(cfg), source=f"{path.resolve()} (step {step}; {desc})", step=step)
+
+
+def find_checkpoints(directory=CHECKPOINTS_DIR) -> list[Path]:
+    """Checkpoint paths directly under ``directory`` (sorted by name); [] if it does not exist."""
+    directory = Path(directory)
+    if not directory.is_dir():
+        return []
+    if is_checkpoint(directory) and not any(is_checkpoint(p) for p in directory.iterdir() if p.is_dir()
+                                            and not p.name.isdigit()):
+        return [directory]
+    return sorted(p for p in directory.iterdir() if p.is_dir() and not p.name.isdigit() and is_checkpoint(p))

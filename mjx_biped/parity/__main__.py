@@ -1,0 +1,30 @@
+"""``python -m mjx_biped.parity --out DIR``: the PyBullet / MuJoCo C / MJX cross-check report.
+
+Writes DIR/summary.json (every comparison: max / final / RMS error per quantity, time to divergence,
+contact timing), DIR/<scenario>.png (quantities, differences, contact timelines) and DIR/<scenario>.npz
+(the traces). ``--no-mjx`` skips MJX (minutes of compilation on CPU), ``--no-env`` the closed loop through
+the environment.
+"""
+
+import argparse
+import sys
+import time
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m mjx_biped.parity", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", required=True, help="output directory (created)")
+    ap.add_argument("--no-mjx", action="store_true", help="MuJoCo C and PyBullet only")
+    ap.add_argument("--no-env", action="store_true", help="skip the closed loop through the environment")
+    ap.add_argument("--env-speeds", type=float, nargs="+", default=[0.6, 1.2], metavar="MPS",
+                    help="commanded speeds of the environment episodes (m/s)")
+    args = ap.parse_args(argv)
+    from mjx_biped.parity.run import run_all
+    t0 = time.perf_counter()
+    run_all(args.out, use_mjx=not args.no_mjx, use_env=not args.no_env, env_speeds_mps=tuple(args.env_speeds))
+    print(f"wrote {args.out}/summary.json and plots in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

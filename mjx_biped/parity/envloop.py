@@ -1,0 +1,155 @@
+"""Closed loop through the walking environment: the same policy driving MJX (``BipedEnv`` itself) and a
+MuJoCo-C or PyBullet twin, fed back through the environment's own observation builder.
+
+``EnvMirror`` runs the environment's control step on a twin: action clip and scaling by the max torques,
+the per-substep torque filter ``tau = g target + (1 - g) tau_prev`` over ``n_substeps`` 1 ms steps, the phase
+advance, the reference, and the observation — the last three by calling the environment's own functions
+(``BipedEnv.command``, ``_coefficients``, ``_reference``, ``_observation``, ``reference.advance_phase``) with a
+state object holding the twin's ``qpos`` / ``qvel``. (``_observation`` only reads ``data.qpos`` and
+``data.qvel``; a public ``BipedEnv.observation(qpos, qvel, info, q_prev, ref)`` would make this reuse
+official.) The episode starts from the environment's own ``reset`` state (RSI pose and spawn height), so
+every simulator starts identically. Termination uses ``rewards.terminated`` with the env's config.
+
+A policy is any callable ``obs [55] (numpy) -> action [nu] in [-1, 1]``; ``ReferencePD`` is a scripted
+stand-in that reads only the observation (no trained policy is needed to exercise the harness).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from types import SimpleNamespace
+
+import numpy as np
+
+from mjx_biped import model as model_lib
+from mjx_biped.parity.compare import Trajectory
+
+
+class ReferencePD:
+    """A scripted policy from the observation alone: PD on the reference for the leg joints and, with the
+    "world" torso actuation, PD of the torso pitch to upright; ``action = clip(tau / max_tau, -1, 1)``."""
+
+    def __init__(self, env, kp_nm_per_rad: float = 300.0, kd_nms_per_rad: float = 30.0):
+        from mjx_biped.env import observation as obs_lib
+        self._obs = obs_lib
+        self.kp, self.kd = kp_nm_per_rad, kd_nms_per_rad
+        cfg = env.config
+        self.actuated = np.asarray(model_lib.actuated_joints(cfg.torso_actuation))
+        self.max_tau = np.asarray(cfg.max_torque_nm)[self.actuated]
+
+    def __call__(self, obs) -> np.ndarray:
+        o, S = np.asarray(obs, float), self._obs.OBS_SLICES
+        q = o[S["q"]] / float(self._obs.ANGLE_SCALE)
+        qd = o[S["qdot"]] / self._obs.JOINT_VEL_SCALE
+        target = np.concatenate([[0.0], o[S["q_ref"]] / float(self._obs.ANGLE_SCALE)])
+        tau = self.kp * (target - q) - self.kd * qd
+        return np.clip(tau[self.actuated] / self.max_tau, -1.0, 1.0)
+
+
+@dataclasses.dataclass
+class EnvEpisode:
+    """Per control step (100 Hz): the trajectory (qpos / qvel / foot forces after the step, the filtered
+    torque of the last substep), the observations, actions, and the step on which it terminated (or None)."""
+    traj: Trajectory
+    obs: np.ndarray
+    actions: np.ndarray
+    terminated_step: int | None
+
+
+class EnvMirror:
+    """The environment's control step on a twin (``MujocoBiped`` / ``BulletBiped``)."""
+
+    def __init__(self, env, sim):
+        cfg = env.config
+        if sim.mj_model.nu != env.action_size:
+            raise ValueError(f"twin has {sim.mj_model.nu} actuators, the env {env.action_size}")
+        if abs(sim.dt_s - cfg.sim_dt_s) > 1e-12:
+            raise ValueError(f"twin timestep {sim.dt_s} differs from the env's {cfg.sim_dt_s}")
+        self.env, self.sim, self.cfg = env, sim, cfg
+        self.max_tau = np.asarray(cfg.max_torque_nm)[np.asarray(model_lib.actuated_joints(cfg.torso_actuation))]
+
+    def reset(self, state):
+        """Start from the env's reset ``state`` (brax State); returns the observation (numpy)."""
+        import jax
+        self.info = jax.tree.map(lambda x: x, dict(state.info))
+        ps = state.pipeline_state
+        self.sim.set_state(np.asarray(ps.qpos, float), np.asarray(ps.qvel, float))
+        self.tau = np.asarray(self.info["tau_nm"], float)
+        return np.asarray(state.obs)
+
+    def step(self, action):
+        """One control step; returns (obs, terminated, filtered torque)."""
+        import jax.numpy as jnp
+        from mjx_biped.env import rewards as rew
+        from mjx_biped.gait import reference as ref_lib
+
+        env, cfg, info = self.env, self.cfg, self.info
+        action = np.clip(np.asarray(action, float), -1.0, 1.0)
+        target = action * self.max_tau
+        q_prev = self.sim.state()[0][model_lib.QPOS_JOINTS]
+        g = cfg.torque_filter_gain
+        for _ in range(cfg.n_substeps):
+            self.tau = g * target + (1.0 - g) * self.tau
+            self.sim.step(self.tau)
+        qpos, qvel = self.sim.state()
+        time_s = info["time_s"] + cfg.ctrl_dt_s
+        v_cmd = env.command(info, time_s)
+        coeffs = env._coefficients(v_cmd)
+        phase = ref_lib.advance_phase(info["phase"], coeffs[2], cfg.ctrl_dt_s)
+        ref = env._reference(coeffs, phase)
+        action7 = np.zeros(7)
+        action7[np.asarray(model_lib.actuated_joints(cfg.torso_actuation))] = action
+        info.update({"phase": phase, "time_s": time_s, "step": info["step"] + 1, "speed_cmd_mps": v_cmd,
+                     "tau_nm": jnp.asarray(self.tau, jnp.float32), "action_prev": jnp.asarray(action7, jnp.float32),
+                     "q_prev": jnp.asarray(q_prev, jnp.float32)})
+        data = SimpleNamespace(qpos=jnp.asarray(qpos, jnp.float32), qvel=jnp.asarray(qvel, jnp.float32))
+        obs = np.asarray(env._observation(data, info, jnp.asarray(q_prev, jnp.float32), ref))
+        x = qpos[model_lib.ROOT_X]
+        height = qpos[model_lib.ROOT_Z] - float(env.ground_height(info, x))
+        term = bool(rew.terminated(height, qpos[model_lib.QPOS_JOINTS.start], cfg))
+        return obs, term, self.tau.copy()
+
+
+def _episode(name, dt, qs, vs, fs, ts, obs, acts, term) -> EnvEpisode:
+    qs = np.asarray(qs)
+    tr = Trajectory(name, dt * np.arange(1, qs.shape[0] + 1), qs, np.asarray(vs), np.asarray(fs), np.asarray(ts))
+    return EnvEpisode(tr, np.asarray(obs), np.asarray(acts), term)
+
+
+def run_twin_episode(env, sim, reset_state, policy, n_steps: int, name: str, stop_on_termination: bool = True):
+    """The policy on a twin through ``EnvMirror`` from the env's ``reset_state``."""
+    mirror = EnvMirror(env, sim)
+    obs = mirror.reset(reset_state)
+    qs, vs, fs, ts, os_, acts, term = [], [], [], [], [], [], None
+    for k in range(n_steps):
+        a = np.asarray(policy(obs))
+        obs, done, tau = mirror.step(a)
+        q, v = sim.state()
+        qs.append(q), vs.append(v), fs.append(sim.foot_forces()), ts.append(tau), os_.append(obs), acts.append(a)
+        if done and term is None:
+            term = k
+            if stop_on_termination:
+                break
+    return _episode(name, env.config.ctrl_dt_s, qs, vs, fs, ts, os_, acts, term)
+
+
+def run_mjx_episode(env, reset_state, policy, n_steps: int, stop_on_termination: bool = True, step_fn=None):
+    """The policy on the MJX environment itself (``env.step``, jitted once unless ``step_fn`` is given)."""
+    import jax
+    step = jax.jit(env.step) if step_fn is None else step_fn
+    s = reset_state
+    obs = np.asarray(s.obs)
+    qs, vs, fs, ts, os_, acts, term = [], [], [], [], [], [], None
+    for k in range(n_steps):
+        a = np.asarray(policy(obs), np.float32)
+        s = step(s, a)
+        obs = np.asarray(s.obs)
+        ps = s.pipeline_state
+        qs.append(np.asarray(ps.qpos, float)), vs.append(np.asarray(ps.qvel, float))
+        fs.append([float(s.metrics["force_right_n"]), float(s.metrics["force_left_n"])])
+        ts.append(np.asarray(s.info["tau_nm"], float)), os_.append(obs), acts.append(a)
+        if float(s.metrics["terminated"]) > 0 and term is None:
+            term = k
+            if stop_on_termination:
+                break
+    return _episode("mjx", env.config.ctrl_dt_s, qs, vs, fs, ts, os_, acts, term)

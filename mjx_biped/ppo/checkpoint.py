@@ -1,0 +1,60 @@
+"""Orbax checkpoints of the full training state.
+
+One checkpoint = the whole ``TrainState`` pytree (policy and value parameters, optimizer state including the
+step count and injected learning rate, observation normaliser, update counter, RNG key, and, for an exact
+resume, the environments' states and recurrent carries) plus the run's full config as JSON. Orbax writes each
+step into a temporary directory and renames it when complete, so a checkpoint is either whole or absent.
+Saves are synchronous (the next update donates the training state's buffers).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import jax
+import orbax.checkpoint as ocp
+
+
+def _manager(directory, keep: int | None = 3) -> ocp.CheckpointManager:
+    options = ocp.CheckpointManagerOptions(max_to_keep=keep, create=True, enable_async_checkpointing=False)
+    return ocp.CheckpointManager(Path(directory).resolve(), options=options)
+
+
+def save(directory, step: int, train_state, config: dict, keep: int | None = 3) -> Path:
+    """Write checkpoint ``step`` (the update counter) under ``directory``; returns its path."""
+    with _manager(directory, keep) as mngr:
+        mngr.save(step, args=ocp.args.Composite(state=ocp.args.StandardSave(train_state),
+                                                config=ocp.args.JsonSave(config)), force=True)
+        mngr.wait_until_finished()
+    return Path(directory) / str(step)
+
+
+def latest_step(directory) -> int | None:
+    if not Path(directory).exists():
+        return None
+    with _manager(directory) as mngr:
+        return mngr.latest_step()
+
+
+def restore(directory, target, step: int | None = None):
+    """Restore (train_state, config_dict, step). ``target``: a TrainState of the right structure and
+    shardings (e.g. a freshly initialised one); its values are not used."""
+    with _manager(directory) as mngr:
+        step = mngr.latest_step() if step is None else step
+        if step is None:
+            raise FileNotFoundError(f"no checkpoint in {directory}")
+        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, target)
+        out = mngr.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract),
+                                                         config=ocp.args.JsonRestore()))
+    return out["state"], out["config"], step
+
+
+def restore_params(directory, step: int | None = None) -> tuple[dict, dict, int]:
+    """For evaluation code: (arrays as a nested dict without a target, config dict, step)."""
+    with _manager(directory) as mngr:
+        step = mngr.latest_step() if step is None else step
+        if step is None:
+            raise FileNotFoundError(f"no checkpoint in {directory}")
+        out = mngr.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(),
+                                                         config=ocp.args.JsonRestore()))
+    return out["state"], out["config"], step

@@ -1,0 +1,345 @@
+"""The PPO training loop: one jitted update (rollout + GAE + epochs of minibatch SGD), sharded over devices.
+
+Multi-device: the environments (and so the batch) are split over all devices of a 1-D mesh ("d"); each device
+rolls out its ``num_envs / D`` environments, computes its advantages, and runs the same sequence of
+minibatch steps on its share of every minibatch (``minibatch_size / D`` samples); gradients, losses, the KL
+of the early stop and the normaliser statistics are averaged / summed over devices (``pmean`` / ``psum``), so
+parameters and optimizer state stay identical (replicated) everywhere. Written with ``jax.shard_map``, so the
+same code runs on one device, on several, and across hosts after ``jax.distributed.initialize()``.
+
+Python only runs between updates (logging, checkpoints); nothing Python runs inside an update.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import flax
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from brax.training.acme import running_statistics, specs
+from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
+
+from mjx_biped.ppo import checkpoint as ckpt_lib
+from mjx_biped.ppo import losses as loss_lib
+from mjx_biped.ppo import rollout as rollout_lib
+from mjx_biped.ppo import schedules
+from mjx_biped.ppo.configs import ConfigError, TrainConfig, validate
+from mjx_biped.ppo.networks import ActorCritic, make_actor_critic
+
+AXIS = "d"
+
+
+@flax.struct.dataclass
+class TrainState:
+    params: Any
+    opt_state: Any
+    normalizer: Any
+    env_state: Any      # sharded over devices (leading axis = environments)
+    carry: Any          # recurrent hidden state, sharded like env_state (empty for the MLP)
+    key: jax.Array
+    update: jax.Array   # int32: number of updates done
+
+
+# --------------------------------------------------------------------------------------------- environment
+def env_config_fields(env_name: str) -> tuple[type, set[str]]:
+    if env_name == "toy":
+        from mjx_biped.ppo.toy_env import ToyEnvConfig as C
+    else:
+        from mjx_biped.env.config import EnvConfig as C
+    return C, {f.name for f in dataclasses.fields(C)}
+
+
+def check_env_overrides(cfg: TrainConfig) -> None:
+    C, names = env_config_fields(cfg.env)
+    bad = sorted(set(cfg.env_overrides) - names)
+    if bad:
+        raise ConfigError(f"configuration {cfg.name!r} sets field(s) {bad} that the {cfg.env} environment's "
+                          f"config ({C.__module__}.{C.__name__}) does not have; its fields: {sorted(names)}")
+
+
+def make_env(cfg: TrainConfig):
+    """The raw (unbatched) environment and its episode length in control steps."""
+    check_env_overrides(cfg)
+    C, _ = env_config_fields(cfg.env)
+    try:
+        env_cfg = C(**cfg.env_overrides)
+    except (ValueError, TypeError) as e:
+        raise ConfigError(f"environment config: {e}") from e
+    if cfg.env == "toy":
+        from mjx_biped.ppo.toy_env import ToyEnv
+        env = ToyEnv(env_cfg)
+        length = env_cfg.episode_length
+    else:
+        from mjx_biped.env import biped as biped_lib
+        env = biped_lib.BipedEnv(env_cfg)
+        length = env_cfg.episode_steps
+    return env, (cfg.ppo.episode_length or length)
+
+
+# -------------------------------------------------------------------------------------------------- build
+@dataclasses.dataclass
+class Trainer:
+    cfg: TrainConfig
+    env: Any              # wrapped (vmap + episode) environment
+    raw_env: Any
+    nets: ActorCritic
+    optimizer: optax.GradientTransformation
+    mesh: Mesh
+    state_spec: TrainState
+    init_fn: Callable     # key -> TrainState
+    update_fn: Callable   # TrainState -> (TrainState, metrics)
+
+    @property
+    def num_devices(self) -> int:
+        return self.mesh.devices.size
+
+
+def make_optimizer(p) -> optax.GradientTransformation:
+    def make(learning_rate):
+        tx = [optax.clip_by_global_norm(p.max_grad_norm)] if p.max_grad_norm else []
+        return optax.chain(*tx, optax.adam(learning_rate, eps=p.adam_eps))
+    return optax.inject_hyperparams(make)(learning_rate=p.learning_rate.start)
+
+
+def _strong(tree):
+    """Drop weak types (e.g. brax's log-std parameter) so that update's input and output types agree and
+    the update compiles once."""
+    return jax.tree.map(lambda x: jnp.asarray(x, dtype=jnp.asarray(x).dtype), tree)
+
+
+def _specs(recurrent_or_mlp_state: TrainState) -> TrainState:
+    return TrainState(params=P(), opt_state=P(), normalizer=P(), env_state=P(AXIS), carry=P(AXIS), key=P(),
+                      update=P())
+
+
+def build(cfg: TrainConfig, devices=None, env=None) -> Trainer:
+    """Validate (pure Python, nothing compiled), then build the env, networks and jitted functions."""
+    devices = list(devices if devices is not None else jax.devices())
+    D = len(devices)
+    validate(cfg, D)
+    if env is None:
+        raw_env, episode_length = make_env(cfg)
+    else:
+        raw_env, episode_length = env, cfg.ppo.episode_length or getattr(env, "episode_length", 1000)
+    p, net_cfg = cfg.ppo, cfg.network
+    env_w = rollout_lib.wrap_for_training(raw_env, episode_length)
+    obs_size = int(raw_env.observation_size)
+    nets = make_actor_critic(net_cfg, obs_size, int(raw_env.action_size), p.normalize_observations)
+    optimizer = make_optimizer(p)
+    mesh = Mesh(np.asarray(devices), (AXIS,))
+    spec = _specs(None)
+
+    n_local = p.num_envs // D
+    T = p.unroll_length
+    samples = p.samples_per_update
+    mb_local = p.minibatch_size // D
+    n_minibatches = samples // p.minibatch_size
+    total = p.total_env_steps
+
+    def init_local(key):
+        dev = jax.lax.axis_index(AXIS)
+        k_params, k_env, k_run = jax.random.split(key, 3)
+        params = nets.init(k_params)
+        normalizer = running_statistics.init_state(specs.Array((obs_size,), jnp.dtype("float32")))
+        env_state = env_w.reset(jax.lax.dynamic_slice_in_dim(jax.random.split(k_env, p.num_envs), dev * n_local,
+                                                             n_local, axis=0))
+        ts = TrainState(params=params, opt_state=optimizer.init(params), normalizer=normalizer,
+                        env_state=env_state, carry=nets.initial_carry(n_local), key=k_run,
+                        update=jnp.zeros((), jnp.int32))
+        return _strong(ts)
+
+    def update_local(ts: TrainState):
+        dev = jax.lax.axis_index(AXIS)
+        key, k_reset, k_roll, k_sgd = jax.random.split(ts.key, 4)
+        local = lambda k: jax.random.fold_in(k, dev)
+        local_rows = lambda x: jax.lax.dynamic_slice_in_dim(x, dev * n_local, n_local, axis=0)
+        reset_state = env_w.reset(local_rows(jax.random.split(k_reset, p.num_envs)))
+        steps_before = ts.update * samples
+        progress0 = schedules.progress_at(steps_before, total)
+        state, carry, carry0, data, stats = rollout_lib.unroll(
+            env_w, nets, ts.normalizer, ts.params, ts.env_state, reset_state, ts.carry, k_roll,
+            progress0, jnp.float32(p.num_envs / total), T, local_rows=local_rows, num_envs_global=p.num_envs)
+        _, _, bootstrap = nets.step(ts.normalizer, ts.params, carry, state.obs, state.done)
+        vs, adv = loss_lib.compute_advantages(
+            data.reward, data.value, bootstrap, data.discount, data.truncation, gamma=p.discount,
+            lam=p.gae_lambda, mode=p.advantage, reward_scaling=p.reward_scaling)
+
+        progress1 = schedules.progress_at((ts.update + 1) * samples, total)
+        lr = schedules.value(p.learning_rate, progress1)
+        ent = schedules.value(p.entropy_coef, progress1)
+        opt_state = ts.opt_state._replace(hyperparams={**ts.opt_state.hyperparams, "learning_rate": lr})
+        batch = loss_lib.Batch(obs=data.obs, raw_action=data.raw_action, log_prob=data.log_prob,
+                               advantage=adv, value_target=vs, reset=data.reset)   # [T, n_local]
+        def sgd_step(carry, mb, entropy_coef):
+            params, opt_state, stopped = carry
+            batch, carry0, key = mb
+            grad_fn = jax.value_and_grad(loss_lib.ppo_loss, has_aux=True)
+            (_, metrics), grads = grad_fn(params, ts.normalizer, batch, carry0, key, nets=nets,
+                                          clip_epsilon=p.clip_epsilon, entropy_coef=entropy_coef,
+                                          vf_coef=p.vf_coef, normalize_advantage=p.normalize_advantage,
+                                          axis_name=AXIS)
+            grads = jax.lax.pmean(grads, AXIS)
+            metrics = jax.lax.pmean(metrics, AXIS)
+            stop = stopped
+            if p.target_kl is not None:
+                stop = jnp.logical_or(stopped, metrics["approx_kl"] > 1.5 * p.target_kl)
+
+            def apply(_):
+                updates, new_opt = optimizer.update(grads, opt_state, params)
+                return optax.apply_updates(params, updates), new_opt
+
+            params, opt_state = jax.lax.cond(stop, lambda _: (params, opt_state), apply, None)
+            metrics["sgd_steps"] = 1.0 - stop.astype(jnp.float32)
+            return (params, opt_state, stop), metrics
+
+    
+
+        def epoch(c, k):
+            k_perm, k_loss = jax.random.split(local(k))
+            if nets.recurrent:
+                segs = mb_local // T
+                perm = jax.random.permutation(k_perm, n_local)
+                mbs = jax.tree.map(lambda x: jnp.swapaxes(
+                    jnp.take(x, perm, axis=1).reshape((T, n_minibatches, segs) + x.shape[2:]), 0, 1), batch)
+                c0 = jax.tree.map(lambda x: jnp.take(x, perm, axis=0).reshape(
+                    (n_minibatches, segs) + x.shape[1:]), carry0)
+            else:
+                perm = jax.random.permutation(k_perm, T * n_local)
+                mbs = jax.tree.map(lambda x: jnp.take(x.reshape((T * n_local,) + x.shape[2:]), perm, axis=0)
+                                   .reshape((n_minibatches, mb_local) + x.shape[2:]), batch)
+                c0 = jnp.zeros((n_minibatches,))
+            keys = jax.random.split(k_loss, n_minibatches)
+            if not nets.recurrent:
+                body = lambda cc, xs: sgd_step(cc, (xs[0], (), xs[2]), ent)
+            else:
+                body = lambda cc, xs: sgd_step(cc, xs, ent)
+            c, m = jax.lax.scan(body, c, (mbs, c0, keys))
+            return c, m
+
+        (params, opt_state, stopped), m = jax.lax.scan(
+            epoch, (ts.params, opt_state, jnp.asarray(False)), jax.random.split(k_sgd, p.num_epochs))
+        normalizer = ts.normalizer
+        if p.normalize_observations:
+            normalizer = running_statistics.update(ts.normalizer, data.obs, pmap_axis_name=AXIS)
+
+        psum = lambda x: jax.lax.psum(jnp.sum(x), AXIS)
+        count = psum(stats.count)
+        per_ep = lambda s: jnp.where(count > 0, psum(s) / jnp.maximum(count, 1.0), jnp.nan)
+        n_steps = jnp.float32(T * p.num_envs)
+        metrics = {k: jnp.mean(v) for k, v in m.items() if k != "sgd_steps"}
+        metrics.update({
+            "sgd_steps": jnp.sum(m["sgd_steps"]), "kl_stopped": stopped.astype(jnp.float32),
+            "learning_rate": lr, "entropy_coef": ent, "progress": progress1,
+            "episodes": count, "episode/reward": per_ep(stats.reward), "episode/length": per_ep(stats.length),
+            "reward_per_step": psum(data.reward) / n_steps,
+            "done_fraction": psum(1.0 - data.discount) / n_steps,
+            "value_mean": psum(data.value) / n_steps, "advantage_std": jnp.sqrt(psum(adv ** 2) / n_steps),
+        })
+        for k in stats.metrics:
+            metrics[f"episode/{k}"] = per_ep(stats.metrics[k])
+            metrics[f"step/{k}"] = psum(stats.step_metrics[k]) / n_steps
+        new = TrainState(params=params, opt_state=opt_state, normalizer=normalizer, env_state=state,
+                         carry=carry, key=key, update=ts.update + 1)
+        return new, metrics
+
+    init_fn = jax.jit(jax.shard_map(init_local, mesh=mesh, in_specs=P(), out_specs=spec, check_vma=False))
+    update_fn = jax.jit(jax.shard_map(update_local, mesh=mesh, in_specs=(spec,), out_specs=(spec, P()),
+                                      check_vma=False),
+                        donate_argnums=0)
+    return Trainer(cfg, env_w, raw_env, nets, optimizer, mesh, spec, init_fn, update_fn)
+
+
+def initial_state(trainer: Trainer, seed: int | None = None) -> TrainState:
+    seed = trainer.cfg.seed if seed is None else seed
+    key = jax.device_put(jax.random.PRNGKey(seed), NamedSharding(trainer.mesh, P()))
+    return trainer.init_fn(key)
+
+
+def state_for_checkpoint(trainer: Trainer, ts: TrainState) -> TrainState:
+    if trainer.cfg.checkpoint_env_state:
+        return ts
+    return ts.replace(env_state=None, carry=None)
+
+
+def fmt_duration(s: float) -> str:
+    if not math.isfinite(s):
+        return "?"
+    s = int(round(s))
+    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}"
+
+
+# ---------------------------------------------------------------------------------------------- the loop
+def train(cfg: TrainConfig, run_dir: str | Path | None, *, resume: bool = False, num_updates: int | None = None,
+          devices=None, env=None, log=print, progress_line: bool = True,
+          trainer: Trainer | None = None) -> tuple[Trainer, TrainState, list]:
+    """Train (or resume) and return (trainer, final state, list of metric dicts).
+
+    ``run_dir`` None: no files (tests, benchmarks). ``num_updates``: stop after that many updates in total
+    (the schedules still run to ``total_env_steps``; used by the resume test and benchmarks).
+    ``trainer``: an already built Trainer for ``cfg`` (reuses its compiled functions).
+    """
+    from mjx_biped.ppo import runlog
+
+    t_start = time.perf_counter()
+    if trainer is None:
+        trainer = build(cfg, devices=devices, env=env)
+    elif trainer.cfg != cfg:
+        raise ValueError("train(): the given trainer was built for another config")
+    p = cfg.ppo
+    run_dir = Path(run_dir) if run_dir is not None else None
+    ckpt_dir = run_dir / "checkpoints" if run_dir is not None else None
+
+    ts = initial_state(trainer)
+    if resume:
+        if ckpt_dir is None or ckpt_lib.latest_step(ckpt_dir) is None:
+            raise FileNotFoundError(f"--resume: no checkpoint under {ckpt_dir}")
+        target = state_for_checkpoint(trainer, ts)
+        restored, _, step = ckpt_lib.restore(ckpt_dir, target)
+        if not cfg.checkpoint_env_state:
+            restored = restored.replace(env_state=ts.env_state, carry=ts.carry)
+        ts = restored
+        log(f"resumed from {ckpt_dir / str(step)} at update {int(ts.update)}")
+
+    logger = runlog.RunLogger(run_dir, cfg, resume=resume, log=log) if run_dir is not None else None
+    last = p.num_updates if num_updates is None else min(num_updates, p.num_updates)
+    start_update = int(ts.update)
+    history = []
+    t_first = None
+    t_loop0 = time.perf_counter()
+    for u in range(start_update, last):
+        ts, metrics = trainer.update_fn(ts)
+        metrics = jax.device_get(metrics)
+        now = time.perf_counter()
+        if t_first is None:
+            t_first = now
+        done_updates = u + 1
+        env_steps = done_updates * p.samples_per_update
+        # steps/s over the updates after the first (the first includes compilation)
+        timed = done_updates - start_update - 1
+        sps = timed * p.samples_per_update / (now - t_first) if timed > 0 else float("nan")
+        eta = (last - done_updates) * p.samples_per_update / sps if timed > 0 else float("nan")
+        row = {"update": done_updates, "env_steps": env_steps, "wall_s": now - t_start, "steps_per_s": sps,
+               **{k: float(v) for k, v in metrics.items()}}
+        history.append(row)
+        if logger is not None:
+            logger.write(row)
+        if progress_line and (done_updates % cfg.log_every_updates == 0 or done_updates == last):
+            log(runlog.progress_line(row, last, p.samples_per_update, eta))
+        if ckpt_dir is not None and cfg.checkpoint_every_updates and done_updates % cfg.checkpoint_every_updates == 0 \
+                and done_updates != last:
+            ckpt_lib.save(ckpt_dir, done_updates, state_for_checkpoint(trainer, ts), cfg.to_dict(),
+                          cfg.keep_checkpoints)
+    if ckpt_dir is not None and last > start_update:
+        ckpt_lib.save(ckpt_dir, last, state_for_checkpoint(trainer, ts), cfg.to_dict(), cfg.keep_checkpoints)
+    if logger is not None:
+        logger.close(total_wall_s=time.perf_counter() - t_start,
+                     first_update_s=(t_first - t_loop0) if t_first else None)
+    return trainer, ts, history

@@ -1,0 +1,107 @@
+"""Terrains: flat ground, ramps, noisy planes (height fields), and one jittable ``ground_height(x)``.
+
+Conventions: x forward (m), heights z (m) in the world frame; ``ground_height`` is the terrain's z at the
+horizontal position x. The robot spawns at x = 0 where every terrain has height 0.
+
+* Plane / ramp (``kind="plane"``): the MJCF's ``floor`` plane through the origin, tilted about the world y axis
+  by the ramp angle through ``geom_quat`` (an MJX model field that is batched per environment inside the
+  vmapped step, so one batch can hold a different ramp in every environment; everything else - gravity, the
+  robot's root joints - stays in the world frame). ``ramp_rad > 0`` is uphill towards +x:
+  ``ground_height(x) = x tan(ramp_rad)``. Supported angles: |ramp| <= 15 deg.
+* Noisy plane (``kind="noisy"``): the floor becomes a height field of ``N_SAMPLES`` heights every ``DX_M``
+  along x (two identical rows across y), starting at ``X_START_M``. Between samples MuJoCo's surface is the
+  linear interpolation of the heights (both rows are equal), so ``ground_height`` interpolates linearly too.
+  Profile (FACTS: the authors' base plane): a random walk of heights at knots every ``resolution_m`` metres
+  (steps ``clip(N(0, 1), -1, 1)`` times the amplitude), a natural cubic spline onto the 5 cm grid, and zero
+  height on the flat start ``x <= FLAT_UNTIL_M`` around the spawn point. Realisation ``NP0`` uses seed 0,
+  ``NP1`` seed 1 (each resolution its own stream from that seed); the amplitude (noise level, m) scales the
+  whole profile, so heights are exactly linear in it. The per-environment profile is an MJX model field
+  (``hfield_data``), batched per environment like the ramp.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from mjx_biped.model import HFieldSpec
+
+MAX_RAMP_DEG = 15.0
+TERRAIN_KINDS = ("plane", "noisy")
+
+DX_M = 0.05
+N_SAMPLES = 1024
+X_START_M = -5.0
+FLAT_UNTIL_M = 1.0
+GRID_X_M = X_START_M + DX_M * np.arange(N_SAMPLES)
+HFIELD = HFieldSpec(ncol=N_SAMPLES, dx_m=DX_M, x_start_m=X_START_M)
+
+RESOLUTIONS_M = (0.25, 0.5, 1.0, 2.0)
+REALISATIONS = {"NP0": 0, "NP1": 1}
+AMPLITUDE_RANGE_M = (0.0, 0.20)
+
+
+def check_ramp_deg(ramp_deg, what: str = "ramp angle") -> None:
+    r = np.asarray(ramp_deg, dtype=float)
+    if not np.all(np.isfinite(r)) or np.any(np.abs(r) > MAX_RAMP_DEG + 1e-9):
+        raise ValueError(f"{what} {ramp_deg} deg is outside the supported range [-{MAX_RAMP_DEG}, {MAX_RAMP_DEG}] deg")
+
+
+def floor_quat(ramp_rad):
+    """``geom_quat`` (w, x, y, z) of the floor plane tilted so that the ground rises by ``tan(ramp_rad)`` per
+    metre of +x: a rotation by ``-ramp_rad`` about +y, normal ``(-sin, 0, cos)``. Works on jnp and numpy."""
+    half = -0.5 * jnp.asarray(ramp_rad)
+    z = jnp.zeros_like(half)
+    return jnp.stack([jnp.cos(half), z, jnp.sin(half), z], axis=-1)
+
+
+def noisy_plane_profile(seed: int, resolution_m: float, amplitude_m: float = 1.0) -> np.ndarray:
+    """The noisy-plane height profile ``[N_SAMPLES]`` (m) on ``GRID_X_M``; deterministic in
+    ``(seed, resolution_m)`` and exactly proportional to ``amplitude_m``."""
+    if resolution_m not in RESOLUTIONS_M and not resolution_m > DX_M:
+        raise ValueError(f"resolution_m={resolution_m} must be one of {RESOLUTIONS_M} or > {DX_M} m")
+    if not np.isfinite(amplitude_m) or amplitude_m < 0:
+        raise ValueError(f"amplitude_m={amplitude_m} must be a finite value >= 0")
+    rng = np.random.default_rng([int(seed), int(round(resolution_m * 1000))])
+    x_end = GRID_X_M[-1]
+    knots_x = np.arange(FLAT_UNTIL_M, x_end + resolution_m, resolution_m)
+    steps = np.clip(rng.normal(0.0, 1.0, size=len(knots_x) - 1), -1.0, 1.0)
+    knots_h = np.concatenate([[0.0], np.cumsum(steps)])
+    # two flat knots before the start keep the spline's slope small where the flat start ends
+    kx = np.concatenate([[X_START_M, FLAT_UNTIL_M - resolution_m], knots_x])
+    kh = np.concatenate([[0.0, 0.0], knots_h])
+    h = CubicSpline(kx, kh, bc_type="natural")(GRID_X_M)
+    h[GRID_X_M <= FLAT_UNTIL_M] = 0.0
+    return (amplitude_m * h).astype(np.float64)
+
+
+def noisy_plane_table() -> tuple[np.ndarray, tuple[tuple[str, float], ...]]:
+    """Unit-amplitude profiles of every (realisation, resolution): ``[len(REALISATIONS) * 4, N_SAMPLES]`` and
+    the (name, resolution_m) of each row. Row ``terrain_id(name, resolution_m)``."""
+    rows, keys = [], []
+    for name, seed in REALISATIONS.items():
+        for res in RESOLUTIONS_M:
+            rows.append(noisy_plane_profile(seed, res, 1.0))
+            keys.append((name, res))
+    return np.stack(rows), tuple(keys)
+
+
+def terrain_id(realisation: str, resolution_m: float) -> int:
+    """Row of ``noisy_plane_table`` for a realisation name ("NP0"/"NP1") and resolution."""
+    if realisation not in REALISATIONS:
+        raise ValueError(f"realisation {realisation!r} is not one of {sorted(REALISATIONS)}")
+    if resolution_m not in RESOLUTIONS_M:
+        raise ValueError(f"resolution_m={resolution_m} is not one of {RESOLUTIONS_M}")
+    return list(REALISATIONS).index(realisation) * len(RESOLUTIONS_M) + RESOLUTIONS_M.index(resolution_m)
+
+
+def ground_height(x_m, ramp_rad=0.0, profile_m=None):
+    """Terrain height (m) at horizontal position ``x_m``: the ramp plane ``x tan(ramp)`` plus, for a noisy
+    plane, the linear interpolation of ``profile_m`` on ``GRID_X_M`` (held constant beyond its ends).
+    Pure jnp; ``x_m`` any shape, ``ramp_rad`` broadcasts, ``profile_m`` is ``[N_SAMPLES]`` or None."""
+    x_m = jnp.asarray(x_m)
+    h = x_m * jnp.tan(jnp.asarray(ramp_rad))
+    if profile_m is not None:
+        h = h + jnp.interp(x_m, jnp.asarray(GRID_X_M, dtype=x_m.dtype), profile_m)
+    return h

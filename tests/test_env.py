@@ -1,0 +1,345 @@
+"""The walking environment: config validation, observation layout, reward terms against hand computations,
+terminations, RSI, per-environment ramps / height fields, jit + vmap."""
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from mujoco import mjx
+
+from mjx_biped import ASSETS_DIR
+from mjx_biped import model as M
+from mjx_biped import terrain as T
+from mjx_biped.env import BipedEnv, EnvConfig, OBS_LAYOUT, OBS_SIZE, OBS_SLICES
+from mjx_biped.env import rewards as R
+from mjx_biped.gait import fourier, reference
+from mjx_biped.gait.generator import GeneratorConfig, Standardiser
+
+
+def _generator():
+    """The shipped generator; until it exists, a TEST-ONLY stand-in: an untrained (zero-output) network whose
+    output statistics decode to the mean normative cycle near 1.2 m/s with a 1.1 s period, so every code path
+    of the reference API runs on a plausible gait."""
+    if reference.DEFAULT_GENERATOR.is_file():
+        return reference.load_default()
+    z = np.load(ASSETS_DIR / "gait" / "normative_corpus.npz")
+    cyc = z["cycles_rad"][np.abs(z["speed_mps"] - 1.2) < 0.2].mean(0)
+    feats = np.asarray(fourier.to_features(fourier.encode(cyc)), np.float32)
+    cfg = GeneratorConfig(hidden_layers=1, width=8)
+    module = reference.Generator(params={}, stats=None, config=cfg).module
+    params = jax.tree.map(jnp.zeros_like, module.init(jax.random.PRNGKey(0), jnp.zeros((3,)))["params"])
+    stats = Standardiser(feature_mean=feats, feature_sd=np.ones_like(feats), log_period_mean=math.log(1.1),
+                         log_period_sd=0.1, joint_sd_rad=np.ones(6, np.float32))
+    return reference.Generator(params=params, stats=stats, config=cfg, metadata={"test_only_standin": True})
+
+
+GEN = _generator()
+N = 8
+
+
+@pytest.fixture(scope="module")
+def plane():
+    env = BipedEnv(generator=GEN)
+    return env, jax.jit(jax.vmap(env.reset)), jax.jit(jax.vmap(env.step))
+
+
+# ---------------------------------------------------------------- config
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(max_torque_nm=(500, -500, 300, 150, 500, 300, 150)), "max_torque_nm"),
+    (dict(max_torque_nm=(500, 500, 300)), r"max_torque_nm.*7 values"),
+    (dict(ramp_range_deg=(-20.0, 5.0)), r"ramp_range_deg.*\[-15.0, 15.0\]"),
+    (dict(ramp_range_deg=(5.0, -5.0)), "low <= high"),
+    (dict(reward_preset="mine"), "reward_preset='mine'"),
+    (dict(torso_actuation="hips"), "torso_actuation='hips'"),
+    (dict(terrain="moon"), "terrain='moon'"),
+    (dict(terrain="noisy"), r"ramp_range_deg.*terrain='noisy'"),
+    (dict(ctrl_dt_s=0.0105), "integer multiple"),
+    (dict(imitation_decay_alpha=1.0), "imitation_decay_alpha"),
+    (dict(imitation_vel_weights=(0.1, 0.1)), "imitation_vel_weights"),
+    (dict(speed_range_mps=(-1.0, 2.0)), "speed_range_mps"),
+    (dict(noisy_resolution_m=0.3), "noisy_resolution_m"),
+    (dict(torque_reduction="max"), "torque_reduction"),
+])
+def test_bad_config_raises(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        EnvConfig(**kwargs)
+
+
+def test_presets_resolve_and_explicit_values_win():
+    p, a = EnvConfig(), EnvConfig(reward_preset="authors")
+    assert p.imitation_vel_weights == (0.15, 0.15, 0.05) and a.imitation_vel_weights == (0.15, 0.15, 0.1)
+    assert (p.speed_exp_scale, a.speed_exp_scale) == (3.0, 2.0)
+    assert (p.torque_reduction, a.torque_reduction) == ("sum", "mean")
+    assert p.terminate_height_range_m == (0.75, 1.25) and a.terminate_height_range_m == (0.8, 1.45)
+    assert (p.speed_range_mps, a.speed_range_mps) == ((0.0, 2.0), (0.2, 2.2))
+    assert EnvConfig(reward_preset="authors", speed_exp_scale=3.0).speed_exp_scale == 3.0
+    assert p.n_substeps == 10 and p.episode_steps == 300
+
+
+def test_generator_sanity_if_shipped():
+    if not reference.DEFAULT_GENERATOR.is_file():
+        pytest.skip("assets/gait/generator.msgpack not shipped yet; the env tests use a test-only stand-in")
+    assert 0.5 < float(reference.period_s(GEN, 1.2, jnp.array([0.94, 0.94]))) < 2.0
+
+
+# ---------------------------------------------------------------- observation
+def test_observation_layout():
+    assert OBS_SIZE == 55
+    assert [n for n, _ in OBS_LAYOUT] == ["v_cmd", "ramp", "v_com", "q_prev", "q", "q_ref", "q_ref_next",
+                                          "q_ref_next10", "action_prev", "qdot", "qdot_ref"]
+    assert [s for _, s in OBS_LAYOUT] == [1, 1, 1, 7, 7, 6, 6, 6, 7, 7, 6]
+    ends = [OBS_SLICES[n].stop for n, _ in OBS_LAYOUT]
+    assert ends[-1] == 55 and all(OBS_SLICES[n].start == (0 if i == 0 else ends[i - 1])
+                                  for i, (n, _) in enumerate(OBS_LAYOUT))
+
+
+def test_reset_observation_content(plane):
+    env, reset, _ = plane
+    ramps = jnp.linspace(-0.1, 0.1, N)
+    speeds = jnp.linspace(0.3, 1.9, N)
+    s = reset(jax.random.split(jax.random.PRNGKey(1), N), speeds, ramps)
+    assert env.observation_size == 55 and env.action_size == 7 and s.obs.shape == (N, 55)
+    o = lambda k: np.asarray(s.obs[:, OBS_SLICES[k]])
+    np.testing.assert_allclose(o("v_cmd")[:, 0], speeds / 3, rtol=1e-6)
+    np.testing.assert_allclose(o("ramp")[:, 0], ramps, rtol=1e-6)
+    q7 = np.asarray(s.pipeline_state.qpos[:, 2:9])
+    np.testing.assert_allclose(o("q"), q7 / np.pi, atol=1e-7)
+    np.testing.assert_allclose(o("q_prev"), q7 / np.pi, atol=1e-7)
+    np.testing.assert_allclose(o("qdot"), np.asarray(s.pipeline_state.qvel[:, 2:9]) / 10, atol=1e-7)
+    for i in range(N):  # the reference at the env's own phase and speed, previews 10 ms and 100 ms ahead
+        v, ph = float(speeds[i]), float(s.info["phase"][i])
+        period = float(reference.period_s(GEN, v, jnp.array([0.94, 0.94])))
+        for key, k in (("q_ref", 0), ("q_ref_next", 1), ("q_ref_next10", 10)):
+            q, _ = reference.reference(GEN, v, jnp.array([0.94, 0.94]), ph + k * 0.01 / period)
+            np.testing.assert_allclose(o(key)[i], np.asarray(q) / np.pi, atol=1e-5)
+        _, qd = reference.reference(GEN, v, jnp.array([0.94, 0.94]), ph)
+        np.testing.assert_allclose(o("qdot_ref")[i], np.asarray(qd) / 10, atol=1e-5)
+    assert np.all(o("action_prev") == 0)
+
+
+# ---------------------------------------------------------------- reward terms (hand computations)
+CFG = EnvConfig()
+CFG_A = EnvConfig(reward_preset="authors")
+
+
+def test_imitation_terms_by_hand():
+    dq = jnp.array([0.1, -0.2, 0.3, 0.05, 0.4, -0.1])   # right hip, knee, ankle, left hip, knee, ankle
+    dqd = jnp.array([1.0, 2.0, -3.0, -1.5, 0.5, 2.5])
+    t = R.imitation(dq, dqd, CFG)
+    assert float(t["imitation_hip_pos"]) == pytest.approx(0.75 * math.exp(-5 * math.hypot(0.1, 0.05)), rel=1e-6)
+    assert float(t["imitation_knee_pos"]) == pytest.approx(0.75 * math.exp(-5 * math.hypot(-0.2, 0.4)), rel=1e-6)
+    assert float(t["imitation_ankle_pos"]) == pytest.approx(0.25 * math.exp(-5 * math.hypot(0.3, -0.1)), rel=1e-6)
+    assert float(t["imitation_hip_vel"]) == pytest.approx(0.15 * math.exp(-0.2 * math.hypot(1.0, -1.5)), rel=1e-6)
+    assert float(t["imitation_knee_vel"]) == pytest.approx(0.15 * math.exp(-0.2 * math.hypot(2.0, 0.5)), rel=1e-6)
+    assert float(t["imitation_ankle_vel"]) == pytest.approx(0.05 * math.exp(-0.2 * math.hypot(-3.0, 2.5)), rel=1e-6)
+    ta = R.imitation(dq, dqd, CFG_A)
+    assert float(ta["imitation_ankle_vel"]) == pytest.approx(0.1 * math.exp(-0.2 * math.hypot(-3.0, 2.5)), rel=1e-6)
+    perfect = R.imitation(jnp.zeros(6), jnp.zeros(6), CFG)
+    assert sum(float(v) for v in perfect.values()) == pytest.approx(0.75 + 0.75 + 0.25 + 0.15 + 0.15 + 0.05)
+
+
+@pytest.mark.parametrize("height, pitch, alive, term", [
+    (1.10, 0.0, 0.5, False), (0.95, 0.3, 0.5, False), (1.25, -0.5, 0.5, False),  # inside the band
+    (0.90, 0.0, -0.5, False), (0.76, 0.0, -0.5, False),                          # low band
+    (0.74, 0.0, -100.0, True), (1.26, 0.0, -100.0, True),                        # height terminations
+    (1.10, 0.91, -100.0, True), (1.10, -0.91, -100.0, True),                     # pitch terminations
+])
+def test_alive_and_termination_paper(height, pitch, alive, term):
+    assert bool(R.terminated(jnp.float32(height), jnp.float32(pitch), CFG)) == term
+    assert float(R.alive(jnp.float32(height), jnp.float32(pitch), CFG)) == pytest.approx(alive)
+
+
+@pytest.mark.parametrize("height, pitch, alive, term", [
+    (1.29, 0.0, 0.5, False), (0.97, 0.0, -0.5, False), (1.40, 0.0, -0.5, False), (0.81, 0.95, -0.5, False),
+    (0.79, 0.0, -0.5, True), (1.46, 0.0, -0.5, True), (1.1, 0.99, 0.5, True),
+])
+def test_alive_and_termination_authors(height, pitch, alive, term):
+    assert bool(R.terminated(jnp.float32(height), jnp.float32(pitch), CFG_A)) == term
+    assert float(R.alive(jnp.float32(height), jnp.float32(pitch), CFG_A)) == pytest.approx(alive)
+
+
+def test_gait_phase_and_contact_by_hand():
+    sig = lambda x: 1 / (1 + math.exp(-x))
+    F = lambda r, l: jnp.array([r, l], jnp.float32)
+    assert [int(R.gait_phase(F(*f), 10.0)) for f in [(10, 10), (9.9, 50), (50, 9.9), (0, 0)]] == [0, 1, 2, 3]
+    clear = jnp.array([0.12, 0.02])
+    # double support: sigma(2 (c_L + c_R - 4))
+    assert float(R.contact(F(300, 400), jnp.array([3.0, 4.0]), clear, CFG)) == pytest.approx(sig(2 * 3), rel=1e-6)
+    # right swing: right foot clearance, left (stance) count
+    want = 0.5 * sig(-20 * abs(0.12 - 0.15)) + 0.5 * sig(2 * (4 - 2))
+    assert float(R.contact(F(2, 800), jnp.array([0.0, 4.0]), clear, CFG)) == pytest.approx(want, rel=1e-6)
+    want = 0.5 * sig(-20 * abs(0.02 - 0.15)) + 0.5 * sig(2 * (1 - 2))
+    assert float(R.contact(F(800, 0), jnp.array([1.0, 0.0]), clear, CFG)) == pytest.approx(want, rel=1e-6)
+    assert float(R.contact(F(0, 0), jnp.array([0.0, 0.0]), clear, CFG)) == 0.0
+
+
+def test_speed_torque_and_total_by_hand():
+    assert float(R.speed(jnp.float32(1.0), jnp.float32(1.4), CFG)) == pytest.approx(0.6 * math.exp(-3 * 0.4), rel=1e-6)
+    assert float(R.speed(jnp.float32(1.0), jnp.float32(1.4), CFG_A)) == pytest.approx(0.6 * math.exp(-2 * 0.4), rel=1e-6)
+    tau = jnp.array([100.0, -200.0, 50.0, 0.0, 10.0, -20.0, 30.0])
+    assert float(R.torque(tau, CFG)) == pytest.approx(410 / 1000, rel=1e-6)
+    assert float(R.torque(tau, CFG_A)) == pytest.approx(410 / 7 / 1000, rel=1e-6)
+    terms = {k: jnp.float32(0.1 * (i + 1)) for i, k in enumerate(R.TERMS)}
+    r_im = sum(0.1 * (i + 1) for i in range(6))
+    r_gait = 0.7 + 0.8 + 0.9 - 1.0
+    cfg = dataclasses.replace(CFG, imitation_decay_alpha=0.5)
+    for p in (0.0, 0.4, 1.0):
+        want = (1 - 0.5 * p) * r_im + (1 + 0.5 * p) * r_gait
+        assert float(R.total(terms, jnp.float32(p), jnp.bool_(False), cfg)) == pytest.approx(want, rel=1e-5)
+    # paper: -100 enters through r_alive; authors: the step's reward is -100
+    assert float(R.total(terms, 0.0, jnp.bool_(True), CFG_A)) == -100.0
+    assert float(R.total(terms, 0.0, jnp.bool_(True), CFG)) == pytest.approx(r_im + r_gait, rel=1e-5)
+
+
+# ---------------------------------------------------------------- reset (RSI), ramps, steps
+def _sphere_clearance(env, s):
+    """Lowest point of every foot sphere above the env's ground, [batch, 8]."""
+    g = env._sphere_geoms
+    xyz = s.pipeline_state.geom_xpos[:, g]
+    ground = jax.vmap(env.ground_height)(s.info, xyz[..., 0])
+    return np.asarray(xyz[..., 2] - M.CONTACT_SPHERE_RADIUS_M - ground)
+
+
+def test_rsi_start_and_per_env_ramps(plane):
+    env, reset, step = plane
+    ramps = jnp.deg2rad(jnp.array([-15.0, -10.0, -5.0, 0.0, 2.0, 5.0, 10.0, 15.0]))
+    s = reset(jax.random.split(jax.random.PRNGKey(2), N), jnp.full((N,), 1.2), ramps)
+    clear = _sphere_clearance(env, s)
+    np.testing.assert_allclose(clear.min(axis=1), 0.02, atol=1e-5)  # lowest foot point 2 cm above the ground
+    assert np.all(clear.max(axis=1) < 0.30)                         # both feet near the ground
+    phases = np.asarray(s.info["phase"])
+    assert np.unique(phases.round(4)).size == N and np.all((phases >= 0) & (phases < 1))
+    for i in range(N):  # joints and joint velocities from the reference (RSI)
+        q, qd = reference.reference(GEN, 1.2, jnp.array([0.94, 0.94]), phases[i])
+        lo, hi = env._jnt_range[1:, 0] + 1e-3, env._jnt_range[1:, 1] - 1e-3
+        np.testing.assert_allclose(s.pipeline_state.qpos[i, 3:9], np.clip(q, lo, hi), atol=1e-5)
+        np.testing.assert_allclose(s.pipeline_state.qvel[i, 3:9], qd, atol=1e-4)
+    # a few zero-torque steps: the feet land without penetrating more than 1 cm, each on its own ramp
+    for _ in range(3):
+        s = step(s, jnp.zeros((N, 7)))
+    c = s.pipeline_state._impl.contact
+    dist = np.asarray(c.dist)
+    assert dist.min() > -0.01
+    normals = np.asarray(c.frame[:, :, 0])          # [N, ncon, 3], contact normal = the floor's normal
+    want = np.stack([-np.sin(ramps), np.zeros(N), np.cos(ramps)], -1)
+    np.testing.assert_allclose(normals, np.broadcast_to(want[:, None], normals.shape), atol=1e-5)
+    assert np.all(np.asarray(s.info["step"]) == 3)
+    # the phase advances by ctrl_dt / period each step
+    period = float(reference.period_s(GEN, 1.2, jnp.array([0.94, 0.94])))
+    np.testing.assert_allclose(np.asarray(s.info["phase"]), np.mod(phases + 3 * 0.01 / period, 1), atol=1e-5)
+    # torso quantities relative to the ramp under the torso
+    x, z = np.asarray(s.pipeline_state.qpos[:, 0]), np.asarray(s.pipeline_state.qpos[:, 1])
+    np.testing.assert_allclose(s.metrics["height_m"], z - x * np.tan(ramps), atol=1e-5)
+
+
+def test_step_metrics_by_hand(plane):
+    env, reset, step = plane
+    s0 = reset(jax.random.split(jax.random.PRNGKey(3), N), jnp.full((N,), 0.8), jnp.zeros(N))
+    a = jax.random.uniform(jax.random.PRNGKey(4), (N, 7), minval=-1.0, maxval=1.0)
+    s1 = step(s0, a)
+    assert set(f"reward/{k}" for k in R.TERMS) <= set(s1.metrics)
+    v = (s1.pipeline_state.qpos[:, 0] - s0.pipeline_state.qpos[:, 0]) / 0.01
+    np.testing.assert_allclose(s1.metrics["speed_mps"], v, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(s1.metrics["reward/speed"], 0.6 * np.exp(-3 * np.abs(v - 0.8)), rtol=1e-5)
+    # the filtered torque after 10 substeps of tau = 0.75 target + 0.25 tau: (1 - 0.25^10) target
+    tau = np.asarray(a) * np.asarray(M.MAX_TORQUE_NM) * (1 - 0.25 ** 10)
+    np.testing.assert_allclose(s1.info["tau_nm"], tau, rtol=1e-5)
+    np.testing.assert_allclose(s1.metrics["reward/torque"], np.abs(tau).sum(1) / 1000, rtol=1e-5)
+    np.testing.assert_allclose(s1.obs[:, OBS_SLICES["action_prev"]], a, atol=1e-7)
+    np.testing.assert_allclose(s1.obs[:, OBS_SLICES["q_prev"]], s0.pipeline_state.qpos[:, 2:9] / np.pi, atol=1e-7)
+    terms = {k: s1.metrics[f"reward/{k}"] for k in R.TERMS}
+    want = jax.vmap(lambda t, d: R.total(t, 0.0, d, CFG))(terms, s1.metrics["terminated"] > 0)
+    np.testing.assert_allclose(s1.reward, want, rtol=1e-5)
+    # contact forces carry the robot's weight while both feet are down (90 kg, nearly static)
+    f = np.asarray(s1.metrics["force_right_n"] + s1.metrics["force_left_n"])
+    assert np.all(f >= 0) and np.median(f) > 300
+
+
+def test_terminations_and_truncation(plane):
+    env, reset, step = plane
+    s = reset(jax.random.split(jax.random.PRNGKey(5), N), jnp.full((N,), 1.0), jnp.zeros(N))
+    qpos = s.pipeline_state.qpos
+    qpos = qpos.at[0, 2].set(0.95)          # torso pitch beyond 0.9
+    qpos = qpos.at[1, 2].set(-0.95)
+    qpos = qpos.at[2, 1].add(0.3)           # torso 1.43 m above the ground: above 1.25
+    qpos = qpos.at[3, 1].add(-0.5)          # torso below 0.75 (feet deep in the ground)
+    s = s.replace(pipeline_state=s.pipeline_state.replace(qpos=qpos))
+    s1 = step(s, jnp.zeros((N, 7)))
+    np.testing.assert_array_equal(np.asarray(s1.metrics["terminated"][:4]), 1.0)
+    np.testing.assert_array_equal(np.asarray(s1.done[:4]), 1.0)
+    np.testing.assert_allclose(s1.metrics["reward/alive"][:4], -100.0)
+    assert np.all(np.asarray(s1.metrics["terminated"][4:]) == 0) and np.all(np.asarray(s1.info["truncation"]) == 0)
+    # truncation at the episode length: info["truncation"] and done, not "terminated"
+    s2 = s1.replace(info={**s1.info, "step": jnp.full((N,), CFG.episode_steps - 1, jnp.int32)})
+    s3 = step(s2, jnp.zeros((N, 7)))
+    np.testing.assert_array_equal(np.asarray(s3.done), 1.0)
+    alive = np.asarray(s3.metrics["terminated"]) == 0
+    np.testing.assert_array_equal(np.asarray(s3.info["truncation"])[alive], 1.0)
+    np.testing.assert_array_equal(np.asarray(s3.info["truncation"])[~alive], 0.0)
+
+
+def test_rsi_off_and_speed_profile():
+    env = BipedEnv(generator=GEN, rsi=False, command_knots=3, command_knot_dt_s=0.02)
+    s = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(6), 2),
+                            speed_profile_mps=jnp.array([[0.5, 1.5, 2.0], [1.0, 1.0, 1.0]]))
+    np.testing.assert_array_equal(np.asarray(s.info["phase"]), 0.0)
+    t = jnp.array([0.0, 0.01, 0.02, 0.03, 0.1])
+    np.testing.assert_allclose(jax.vmap(lambda tt: env.command(jax.tree.map(lambda x: x[0], s.info), tt))(t),
+                               [0.5, 1.0, 1.5, 1.75, 2.0], rtol=1e-6)
+    with pytest.raises(ValueError, match=r"speed_profile_mps.*\(3,\)"):
+        env.reset(jax.random.PRNGKey(0), speed_profile_mps=jnp.ones(2))
+
+
+def test_256_envs_20_steps_no_nan_torso_none():
+    env = BipedEnv(generator=GEN, torso_actuation="none", reward_preset="authors")
+    assert env.action_size == 6 and env.observation_size == 55
+    n = 256
+    reset, step = jax.jit(jax.vmap(env.reset)), jax.jit(jax.vmap(env.step))
+    s = reset(jax.random.split(jax.random.PRNGKey(7), n))
+    ramps = np.asarray(s.info["ramp_rad"])
+    assert np.all(np.abs(ramps) <= np.deg2rad(5) + 1e-6) and ramps.std() > 0.01
+    key = jax.random.PRNGKey(8)
+    for _ in range(20):
+        key, k = jax.random.split(key)
+        s = step(s, jax.random.uniform(k, (n, 6), minval=-1, maxval=1))
+        assert np.all(np.isfinite(np.asarray(s.obs))) and np.all(np.isfinite(np.asarray(s.reward)))
+    assert np.all(np.asarray(s.obs[:, OBS_SLICES["action_prev"].start]) == 0)  # no torso action in "none"
+    assert np.all(np.asarray(s.info["step"]) == 20)
+
+
+def test_noisy_terrain_per_env_height_fields():
+    env = BipedEnv(generator=GEN, terrain="noisy", ramp_range_deg=(0.0, 0.0))
+    n = 4
+    ids = jnp.array([T.terrain_id("NP0", 2.0), T.terrain_id("NP0", 2.0), T.terrain_id("NP1", 1.0), 0])
+    amps = jnp.array([0.0, 0.05, 0.1, 0.2])
+    reset, step = jax.jit(jax.vmap(env.reset)), jax.jit(jax.vmap(env.step))
+    s = reset(jax.random.split(jax.random.PRNGKey(9), n), jnp.full((n,), 1.0), None, None, ids, amps)
+    clear = _sphere_clearance(env, s)
+    np.testing.assert_allclose(clear.min(axis=1), 0.02, atol=1e-5)   # flat start: same as the plane
+    s = step(s, jnp.zeros((n, 7)))
+    assert np.asarray(s.pipeline_state._impl.contact.dist).min() > -0.01
+    # move every robot to x = 6 m (rough terrain) and check MJX's height-field contacts against ground_height
+    x0 = 6.0
+
+    def contact_dist(info, qpos):
+        m = env.model_for(info)
+        d = mjx.make_data(m).replace(qpos=qpos)
+        return jax.jit(mjx.kinematics)(m, d) if False else mjx.collision(m, mjx.kinematics(m, d))
+    qpos = s.pipeline_state.qpos.at[:, 0].set(x0)
+    ground_x0 = jax.vmap(env.ground_height)(s.info, jnp.full((n,), x0))
+    qpos = qpos.at[:, 1].add(ground_x0)
+    d = jax.jit(jax.vmap(contact_dist))(s.info, qpos)
+    g = env._sphere_geoms
+    xyz = np.asarray(d.geom_xpos[:, g])
+    gh = np.asarray(jax.vmap(env.ground_height)(s.info, jnp.asarray(xyz[..., 0])))
+    vertical = xyz[..., 2] - M.CONTACT_SPHERE_RADIUS_M - gh                       # [n, 8]
+    dist = np.asarray(d._impl.contact.dist)                                          # [n, 32]
+    con = np.asarray(env._con_sphere)                                                # [32, 8]
+    per_sphere = np.where(con[None] > 0, dist[..., None], np.inf).min(axis=1)        # [n, 8]
+    close = vertical < 0.005   # spheres touching or nearly: the contact distance is the height above terrain
+    assert close.sum() >= 4
+    np.testing.assert_allclose(per_sphere[close], vertical[close], atol=2e-3)
+    assert len(set(np.round(np.asarray(ground_x0), 4))) == n  # each env really has its own terrain

@@ -1,0 +1,368 @@
+"""PPO trainer: config validation, schedules, GAE, loss parity with brax, rollout semantics, learning, resume.
+
+Runs on the toy environment (mjx_biped.ppo.toy_env) with small networks so that it fits a 2-core CPU budget;
+the multi-device test is in test_ppo_multidevice.py.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from brax.training import types as brax_types
+from brax.training.acme import running_statistics, specs
+from brax.training.agents.ppo import losses as brax_losses
+
+from mjx_biped.ppo import configs, losses, networks, rollout, schedules, trainer
+from mjx_biped.ppo.configs import ConfigError, Schedule, make_config
+from mjx_biped.ppo.toy_env import ToyEnv, ToyEnvConfig
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def small_cfg(name="config1", **ppo):
+    kw = dict(total_env_steps=16 * 8 * 6, num_envs=16, unroll_length=8, minibatch_size=32, num_epochs=2)
+    kw.update(ppo)
+    net = dict(policy_hidden=(32, 32), value_hidden=(32, 32)) if name in ("config1",) else \
+        dict(lstm_size=8, policy_hidden=(16,), value_hidden=(16,))
+    return make_config(name, env="toy", ppo_overrides=kw, network_overrides=net)
+
+
+# ------------------------------------------------------------------------------------------ validation
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(name="config9"), "unknown configuration"),
+    (dict(preset="tpu"), "unknown preset"),
+    (dict(ppo_overrides=dict(num_envs=4, unroll_length=8, minibatch_size=64)), "larger than the batch"),
+    (dict(ppo_overrides=dict(num_envs=4, unroll_length=8, minibatch_size=24)), "does not divide"),
+    (dict(name="config2", ppo_overrides=dict(num_envs=8, unroll_length=8, minibatch_size=4)), "multiple of"),
+    (dict(ppo_overrides=dict(clip_epsilon=1.5)), "clip_epsilon"),
+    (dict(ppo_overrides=dict(bogus=1)), "unknown PPO option"),
+    (dict(ppo_overrides=dict(learning_rate=Schedule(3e-4, None, "linear"))), "needs an end"),
+    (dict(ppo_overrides=dict(learning_rate=Schedule(3e-4, 1e-4, "cosine"))), "unknown schedule kind"),
+    (dict(network_overrides=dict(action_distribution="beta")), "unknown action distribution"),
+])
+def test_bad_configs_fail_with_clear_message(kwargs, match):
+    kwargs = dict(kwargs)
+    name = kwargs.pop("name", "config1")
+    with pytest.raises(ConfigError, match=match):
+        cfg = make_config(name, env="toy", **kwargs)
+        configs.validate(cfg)
+
+
+def test_validation_happens_before_compilation(monkeypatch):
+    """trainer.build must reject a bad config before it traces or compiles anything."""
+    def no_jit(*a, **k):
+        raise AssertionError("jax.jit called before validation")
+    monkeypatch.setattr(jax, "jit", no_jit)
+    cfg = make_config("config1", env="toy", ppo_overrides=dict(num_envs=4, unroll_length=4, minibatch_size=32))
+    with pytest.raises(ConfigError, match="larger than the batch"):
+        trainer.build(cfg)
+    cfg = make_config("config1", env="toy", ppo_overrides=dict(num_envs=6, unroll_length=4, minibatch_size=4))
+    with pytest.raises(ConfigError, match="not divisible by the 4 local devices"):
+        trainer.build(cfg, devices=[jax.devices()[0]] * 4)
+    cfg = make_config("config1", env="toy", env_overrides={"no_such_field": 1})
+    with pytest.raises(ConfigError, match="no_such_field"):
+        trainer.build(cfg)
+
+
+def test_presets_and_ablations_resolve():
+    for name, (net, over, _) in configs.CONFIGS.items():
+        cfg = make_config(name, preset="gpu")
+        configs.validate(cfg)
+        assert cfg.network == net and cfg.env_overrides == over
+    assert configs.CONFIGS["config1"][0].policy_hidden == (256, 256)
+    assert configs.CONFIGS["config2"][0].lstm_size == 64 and configs.CONFIGS["config3"][0].lstm_size == 256
+    assert configs.CONFIGS["decay025"][1] == {"imitation_decay_alpha": 0.25}
+    assert configs.CONFIGS["decay05"][1] == {"imitation_decay_alpha": 0.5}
+    gpu = make_config("config1", preset="gpu").ppo
+    assert gpu.total_env_steps == 15_000_000 and gpu.num_updates * gpu.samples_per_update >= 15_000_000
+    paper = make_config("config1", preset="gpu-paper").ppo
+    # the paper's minibatch: the same number of gradient steps as 5 epochs x 32 minibatches x 1831 updates
+    assert paper.minibatch_size == 256
+    assert paper.num_epochs * paper.total_env_steps // paper.minibatch_size == 5 * 15_000_000 // 256
+    d = make_config("config3", preset="cpu-smoke").to_dict()
+    assert configs.TrainConfig.from_dict(json.loads(json.dumps(d))) == make_config("config3", preset="cpu-smoke")
+
+
+# ------------------------------------------------------------------------------------------- schedules
+def test_schedules():
+    lin = Schedule(3e-4, 1e-4, "linear")
+    np.testing.assert_allclose([float(schedules.value(lin, p)) for p in (0, 0.5, 1, 2)],
+                               [3e-4, 2e-4, 1e-4, 1e-4], rtol=1e-6)
+    floor = Schedule(3e-4, 1e-4, "linear_floor")
+    np.testing.assert_allclose([float(schedules.value(floor, p)) for p in (0, 0.5, 0.9)],
+                               [3e-4, 1.5e-4, 1e-4], rtol=1e-6)
+    np.testing.assert_allclose(float(schedules.value(Schedule(1e-3, 1e-4), 0.25)), 1e-3 - 0.25 * 9e-4, rtol=1e-6)
+    assert float(schedules.value(Schedule(0.2, None, "constant"), 0.7)) == pytest.approx(0.2)
+
+
+# ------------------------------------------------------------------------------------------------- GAE
+def reference_gae(r, v, v_boot, done, trunc, gamma, lam):
+    """Textbook GAE per environment, with brax's truncation rule (a truncated step carries no advantage and
+    the step before it bootstraps from the value of the truncated step's observation)."""
+    T, B = r.shape
+    adv = np.zeros((T, B))
+    for b in range(B):
+        a = 0.0
+        for t in reversed(range(T)):
+            v_next = v_boot[b] if t == T - 1 else v[t + 1, b]
+            if trunc[t, b]:
+                a = 0.0
+            else:
+                term = done[t, b]
+                delta = r[t, b] + gamma * (1 - term) * v_next - v[t, b]
+                a = delta + gamma * lam * (1 - term) * a
+            adv[t, b] = a
+    return adv
+
+
+def test_gae_matches_textbook_reference():
+    rng = np.random.default_rng(0)
+    T, B = 12, 5
+    r = rng.normal(size=(T, B)).astype(np.float32)
+    v = rng.normal(size=(T, B)).astype(np.float32)
+    vb = rng.normal(size=B).astype(np.float32)
+    done = (rng.random((T, B)) < 0.2).astype(np.float32)
+    trunc = done * (rng.random((T, B)) < 0.5)
+    vs, adv = losses.compute_advantages(jnp.asarray(r), jnp.asarray(v), jnp.asarray(vb), jnp.asarray(1 - done),
+                                        jnp.asarray(trunc), gamma=0.99, lam=0.95, mode="gae")
+    ref = reference_gae(r, v, vb, done, trunc, 0.99, 0.95)
+    np.testing.assert_allclose(np.asarray(adv), ref, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(vs), ref + v, rtol=1e-5, atol=1e-5)
+    # lambda = 1 without dones: the advantage is the discounted return minus the value
+    vs1, adv1 = losses.compute_advantages(jnp.asarray(r), jnp.asarray(v), jnp.asarray(vb), jnp.ones((T, B)),
+                                          jnp.zeros((T, B)), gamma=0.9, lam=1.0, mode="gae")
+    ret = np.zeros((T, B))
+    acc = vb.copy()
+    for t in reversed(range(T)):
+        acc = r[t] + 0.9 * acc
+        ret[t] = acc
+    np.testing.assert_allclose(np.asarray(vs1), ret, rtol=1e-5, atol=1e-5)
+
+
+# ------------------------------------------------------------------------------------- loss parity with brax
+def test_loss_equals_brax_compute_ppo_loss():
+    """Configuration 1 (MLP, brax's own network factory), no schedules: our PPO loss, with the advantage in
+    brax's form and the whole batch as one minibatch, equals brax.training.agents.ppo.losses.compute_ppo_loss
+    on the same batch, parameters and normaliser; so do its gradients."""
+    obs_size, act_size, B, T = 9, 3, 6, 10
+    cfg = dataclasses.replace(configs.MLP_256, policy_hidden=(64, 64), value_hidden=(64, 64))
+    nets, brax_nets = networks.make_mlp(cfg, obs_size, act_size, normalize_observations=True)
+    key = jax.random.PRNGKey(3)
+    k1, k2, k3, k4, k5, k6 = jax.random.split(key, 6)
+    params = nets.init(k1)
+    # other (perturbed) parameters made the data: ratios away from 1, clipping active
+    leaves, tdef = jax.tree.flatten(params)
+    noise = jax.random.split(k2, len(leaves))
+    behaviour = jax.tree.unflatten(tdef, [x + 0.2 * jax.random.normal(k, x.shape) for x, k in zip(leaves, noise)])
+    norm = running_statistics.init_state(specs.Array((obs_size,), jnp.dtype("float32")))
+    norm = running_statistics.update(norm, 2.0 + 3.0 * jax.random.normal(k3, (64, obs_size)))
+
+    obs_all = jax.random.normal(k4, (B, T + 1, obs_size)) * 2.0
+    obs, next_obs = obs_all[:, :-1], obs_all[:, 1:]
+    dp_b = brax_nets.policy_network.apply(norm, behaviour["policy"], obs)
+    raw = dp_b[0] + dp_b[1] * jax.random.normal(k5, dp_b[0].shape) * 1.5
+    log_prob_b = nets.distribution.log_prob(dp_b, raw)
+    reward = jax.random.normal(k6, (B, T))
+    done = (jax.random.uniform(jax.random.fold_in(key, 1), (B, T)) < 0.15).astype(jnp.float32)
+    trunc = done * (jax.random.uniform(jax.random.fold_in(key, 2), (B, T)) < 0.5)
+    data = brax_types.Transition(
+        observation=obs, action=jnp.clip(raw, -1, 1), reward=reward, discount=1.0 - done,
+        next_observation=next_obs,
+        extras={"state_extras": {"truncation": trunc},
+                "policy_extras": {"raw_action": raw, "log_prob": log_prob_b, "distribution_params": dp_b}})
+    hp = dict(entropy_cost=1e-3, discounting=0.99, gae_lambda=0.95, clipping_epsilon=0.15,
+              normalize_advantage=True, vf_coefficient=1.0, reward_scaling=1.0)
+
+    def brax_loss(prm):
+        bp = brax_losses.PPONetworkParams(policy=prm["policy"], value=prm["value"])
+        return brax_losses.compute_ppo_loss(bp, norm, data, jax.random.PRNGKey(0), brax_nets, **hp)
+
+    def our_loss(prm):
+        tm = lambda x: jnp.swapaxes(x, 0, 1)    # [B, T] -> [T, B]
+        values = nets.sequence(norm, prm, (), tm(obs), None)[1]
+        boot = nets.step(norm, prm, (), next_obs[:, -1], None)[2]
+        vs, adv = losses.compute_advantages(tm(reward), values, boot, tm(1.0 - done), tm(trunc),
+                                            gamma=0.99, lam=0.95, mode="brax")
+        batch = losses.Batch(obs=tm(obs), raw_action=tm(raw), log_prob=tm(log_prob_b), advantage=adv,
+                             value_target=vs, reset=jnp.zeros((T, B)))
+        return losses.ppo_loss(prm, norm, batch, (), jax.random.PRNGKey(0), nets=nets, clip_epsilon=0.15,
+                               entropy_coef=1e-3, vf_coef=1.0, normalize_advantage=True)
+
+    (lb, mb), gb = jax.jit(jax.value_and_grad(brax_loss, has_aux=True))(params)
+    (lo, mo), go = jax.jit(jax.value_and_grad(our_loss, has_aux=True))(params)
+    assert abs(float(mb["policy_loss"])) > 1e-3 and float(mo["clip_fraction"]) > 0.05  # not a trivial batch
+    for k in ("policy_loss", "v_loss", "entropy_loss", "total_loss"):
+        np.testing.assert_allclose(float(mo[k]), float(mb[k]), rtol=1e-5, atol=1e-7, err_msg=k)
+    np.testing.assert_allclose(float(lo), float(lb), rtol=1e-5)
+    for a, b in zip(jax.tree.leaves(go), jax.tree.leaves(gb)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-6)
+
+
+# --------------------------------------------------------------------------------------------- rollout
+class ProgressEnv(ToyEnv):
+    """The toy env that also reports the progress it was given and its commanded speed."""
+
+    def step(self, state, action):
+        s = super().step(state, action)
+        return s.replace(metrics={**s.metrics, "progress_seen": state.info["progress"],
+                                  "v_ref_seen": state.info["v_ref"]})
+
+    def reset(self, rng):
+        s = super().reset(rng)
+        return s.replace(metrics={**s.metrics, "progress_seen": jnp.float32(0), "v_ref_seen": jnp.float32(0)})
+
+
+@pytest.mark.parametrize("name", ["config1", "config2"])
+def test_rollout_progress_resets_and_logprob_consistency(name):
+    """One rollout longer than an episode: progress written per step, truncation exactly at the episode length,
+    fresh reset states after an episode ends, and the training-time forward pass (whole-sequence for the LSTM,
+    carry reset at episode starts) reproduces the behaviour log-probabilities and values."""
+    env = ProgressEnv(ToyEnvConfig(episode_length=5))
+    cfg = small_cfg(name)
+    nets = networks.make_actor_critic(cfg.network, env.observation_size, env.action_size)
+    w = rollout.wrap_for_training(env, 5)
+    N, T, total = 8, 13, 1000
+    params = nets.init(jax.random.PRNGKey(0))
+    norm = running_statistics.init_state(specs.Array((env.observation_size,), jnp.dtype("float32")))
+    state = w.reset(jax.random.split(jax.random.PRNGKey(1), N))
+    reset_state = w.reset(jax.random.split(jax.random.PRNGKey(2), N))
+    fn = jax.jit(lambda st, rs, c: rollout.unroll(w, nets, norm, params, st, rs, c, jax.random.PRNGKey(4),
+                                                  jnp.float32(0.25), jnp.float32(N / total), T))
+    state2, carry, carry0, data, stats = fn(state, reset_state, nets.initial_carry(N))
+    # progress fed before each step: 0.25 + t N / total
+    # (checked through the env's own record of info["progress"], summed over the rollout)
+    expect = sum(0.25 + t * N / total for t in range(T)) * N
+    np.testing.assert_allclose(float(jnp.sum(stats.step_metrics["progress_seen"])), expect, rtol=1e-5)
+    # truncation at 5 steps for every env that did not fall; the step after a done is an episode start
+    done = 1 - np.asarray(data.discount)
+    trunc = np.asarray(data.truncation)
+    assert trunc.sum() > 0
+    steps_in_ep = np.zeros(N)
+    for t in range(T):
+        steps_in_ep += 1
+        assert np.all(trunc[t][steps_in_ep < 5] == 0)
+        assert np.all(done[t][steps_in_ep == 5] == 1)
+        if t + 1 < T:
+            np.testing.assert_array_equal(np.asarray(data.reset[t + 1]), done[t])
+        steps_in_ep[done[t] == 1] = 0
+    # the episode after a reset is the fresh reset state's: its commanded speed
+    v_seen = np.asarray(jnp.sum(stats.step_metrics["v_ref_seen"]))
+    assert v_seen > 0
+    first_done = np.argmax(done, axis=0)
+    e = int(np.argmax(done.any(0)))
+    # the state right after the first done of env e is reset_state[e]
+    np.testing.assert_allclose(np.asarray(data.obs[first_done[e] + 1, e]), np.asarray(reset_state.obs[e]))
+    # training-time forward pass == behaviour
+    dp, values = nets.sequence(norm, params, carry0, data.obs, data.reset)
+    np.testing.assert_allclose(np.asarray(nets.distribution.log_prob(dp, data.raw_action)),
+                               np.asarray(data.log_prob), rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(np.asarray(values), np.asarray(data.value), rtol=1e-4, atol=1e-5)
+    if name == "config2":
+        # without the resets the recurrent pass differs (the carry does matter)
+        _, values_no_reset = nets.sequence(norm, params, carry0, data.obs, jnp.zeros_like(data.reset))
+        assert np.max(np.abs(np.asarray(values_no_reset) - np.asarray(data.value))) > 1e-4
+    # actions reach the env clipped to [-1, 1]
+    assert np.abs(np.asarray(data.raw_action)).max() > 1.0
+
+
+# --------------------------------------------------------------------------------- learning and resume
+@pytest.fixture(scope="module")
+def learned():
+    cfg = make_config("config1", env="toy", network_overrides=dict(policy_hidden=(64, 64), value_hidden=(64, 64)),
+                      ppo_overrides=dict(total_env_steps=64 * 20 * 30, num_envs=64, unroll_length=20,
+                                         minibatch_size=320))
+    t = time.perf_counter()
+    _, ts, hist = trainer.train(cfg, None, progress_line=False)
+    return cfg, ts, hist, time.perf_counter() - t
+
+
+def test_training_improves_the_toy_task(learned):
+    cfg, ts, hist, wall = learned
+    first = np.mean([h["episode/reward"] for h in hist[:2]])
+    last = np.mean([h["episode/reward"] for h in hist[-5:]])
+    assert last > first + 30.0, (first, last)
+    assert hist[-1]["episode/length"] > 2 * hist[0]["episode/length"]
+    assert int(ts.update) == cfg.ppo.num_updates == len(hist)
+    # schedules: learning rate and entropy coefficient reach their end values at progress 1
+    assert hist[-1]["learning_rate"] == pytest.approx(1e-4, rel=1e-5)
+    assert hist[-1]["entropy_coef"] == pytest.approx(1e-4, rel=1e-5)
+    assert hist[0]["learning_rate"] == pytest.approx(3e-4 - 2e-4 / cfg.ppo.num_updates, rel=1e-5)
+    assert all(h["sgd_steps"] == cfg.ppo.num_epochs * 4 for h in hist)  # 1280 / 320 = 4 minibatches
+
+
+def test_resume_equals_uninterrupted(tmp_path):
+    """N + M updates == N updates, checkpoint, resume from disk into a fresh initial state, M updates.
+    (One trainer is built and compiled once; train.py --resume is exercised separately by the CLI test.)"""
+    cfg = dataclasses.replace(small_cfg("config1"), checkpoint_every_updates=0)
+    tr = trainer.build(cfg)
+    N, M = 2, 2
+    _, ts_full, hist_full = trainer.train(cfg, tmp_path / "full", num_updates=N + M, progress_line=False,
+                                          trainer=tr)
+    trainer.train(cfg, tmp_path / "split", num_updates=N, progress_line=False, trainer=tr)
+    saved = configs.TrainConfig.from_dict(json.loads((tmp_path / "split" / "config.json").read_text()))
+    assert saved == cfg
+    _, ts_res, hist_res = trainer.train(saved, tmp_path / "split", resume=True, num_updates=N + M,
+                                        progress_line=False, trainer=tr)
+    assert int(ts_res.update) == N + M
+    for a, b in zip(jax.tree.leaves((ts_full.params, ts_full.opt_state, ts_full.normalizer, ts_full.key)),
+                    jax.tree.leaves((ts_res.params, ts_res.opt_state, ts_res.normalizer, ts_res.key))):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
+    for k in ("learning_rate", "entropy_coef", "episode/reward", "total_loss"):
+        np.testing.assert_allclose([h[k] for h in hist_full[N:]], [h[k] for h in hist_res], rtol=1e-5, atol=1e-6)
+    # the split run's CSV holds all N + M updates once
+    rows = (tmp_path / "split" / "metrics.csv").read_text().strip().splitlines()
+    assert [int(r.split(",")[0]) for r in rows[1:]] == list(range(1, N + M + 1))
+
+
+def test_lstm_config_trains_and_checkpoints(tmp_path):
+    cfg = dataclasses.replace(small_cfg("config2", minibatch_size=32), checkpoint_every_updates=1)
+    _, ts, hist = trainer.train(cfg, tmp_path / "run", num_updates=2, progress_line=False)
+    assert len(hist) == 2 and all(np.isfinite(h["total_loss"]) for h in hist)
+    assert (tmp_path / "run" / "checkpoints" / "2").is_dir()
+    assert ts.carry["policy"][0].shape == (16, 8)
+    run = json.loads((tmp_path / "run" / "run.json").read_text())
+    assert run["seed"] == 0 and "jax" in run["versions"] and run["devices"] and run["config"]["name"] == "config2"
+    assert list((tmp_path / "run" / "tb").glob("events.out.tfevents.*"))
+
+
+# ------------------------------------------------------------------------------------------------- CLI
+def run_cli(*args, timeout=300):
+    return subprocess.run([sys.executable, str(ROOT / "train.py"), *args], cwd=ROOT, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def test_cli_rejects_bad_flags_quickly(tmp_path):
+    t = time.perf_counter()
+    r = run_cli("--config", "config7", "--run-dir", str(tmp_path / "x"))
+    assert r.returncode == 2 and "unknown configuration 'config7'" in r.stderr
+    r = run_cli("--env", "toy", "--num-envs", "4", "--unroll-length", "4", "--minibatch-size", "64",
+                "--run-dir", str(tmp_path / "x"))
+    assert r.returncode == 2 and "larger than the batch" in r.stderr
+    r = run_cli("--env", "toy", "--env-override", "no_field=1", "--run-dir", str(tmp_path / "x"))
+    assert r.returncode == 2 and "no_field" in r.stderr
+    assert not (tmp_path / "x").exists()
+    assert time.perf_counter() - t < 60
+
+
+def test_cli_trains_and_resumes_toy(tmp_path):
+    d = tmp_path / "cli"
+    common = ["--num-envs", "8", "--unroll-length", "4", "--minibatch-size", "16", "--epochs", "1",
+              "--total-steps", "96"]
+    r = run_cli("--config", "config1", "--env", "toy", *common, "--run-dir", str(d), "--max-updates", "2")
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "steps/s" in r.stdout and "ETA" in r.stdout and "speed err" in r.stdout and "ep len" in r.stdout
+    r = run_cli("--resume", str(d))
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "resumed from" in r.stdout
+    rows = (d / "metrics.csv").read_text().strip().splitlines()
+    assert len(rows) == 1 + 3  # 96 / 32 = 3 updates
+    assert sorted(p.name for p in (d / "checkpoints").iterdir())[-1] == "3"

@@ -1,0 +1,137 @@
+"""Train a PPO walking policy: ``python train.py --config config1`` (see ``--list`` for every name).
+
+Configurations (network + environment switches): config1 (MLP 256x256), config2 (LSTM 64 -> 256),
+config3 (LSTM 256 -> 256), decay025 / decay05 (imitation decay alpha 0.25 / 0.5), norsi (no reference state
+initialisation), ppo_baseline (no imitation reward, references observed), noref (no reference at all).
+Size presets: gpu (15 M steps, 8192 envs x 20 steps, minibatch 5120), gpu-paper (8192 x 16, minibatch 256),
+cpu-smoke (a couple of minutes on a CPU); auto (default) picks gpu on a GPU and cpu-smoke otherwise.
+
+Every run directory gets config.json, run.json (config, seed, package versions, devices, git commit),
+metrics.csv, TensorBoard events under tb/, and orbax checkpoints under checkpoints/.
+``--resume RUN_DIR`` continues a run from its latest checkpoint with its saved config.
+Multi-host: start the same command on every host with ``--distributed`` (calls
+``jax.distributed.initialize()``; coordinator address etc. from the usual JAX environment variables).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import sys
+from pathlib import Path
+
+
+def parse_args(argv=None):
+    from mjx_biped.ppo.configs import CONFIGS, SIZE_PRESETS
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--config", default=None, help=f"one of: {', '.join(CONFIGS)} (default config1)")
+    ap.add_argument("--preset", default=None, help=f"auto (default), {', '.join(SIZE_PRESETS)}")
+    ap.add_argument("--env", default=None, help="biped (default) or toy (a small test environment)")
+    ap.add_argument("--num-envs", type=int)
+    ap.add_argument("--unroll-length", type=int, help="env steps per environment per update")
+    ap.add_argument("--minibatch-size", type=int, help="transitions per minibatch (the paper: 256)")
+    ap.add_argument("--epochs", type=int, help="PPO epochs per update (the paper: 5)")
+    ap.add_argument("--total-steps", type=int, help="total environment steps (the paper: 15 000 000)")
+    ap.add_argument("--episode-length", type=int, help="control steps before truncation (default: the env's)")
+    ap.add_argument("--seed", type=int)
+    ap.add_argument("--env-override", action="append", default=[], metavar="FIELD=VALUE",
+                    help="set an environment-config field (VALUE parsed as JSON, else a string); repeatable")
+    ap.add_argument("--run-dir", help="default: runs/<config>-<preset>-<UTC time>")
+    ap.add_argument("--checkpoint-every", type=int, help="updates between checkpoints (0: only at the end)")
+    ap.add_argument("--log-every", type=int, help="updates between progress lines")
+    ap.add_argument("--max-updates", type=int, help="stop after this many updates in all (resume continues)")
+    ap.add_argument("--resume", metavar="RUN_DIR", help="continue RUN_DIR from its latest checkpoint")
+    ap.add_argument("--distributed", action="store_true", help="jax.distributed.initialize() first")
+    ap.add_argument("--list", action="store_true", help="print configurations and presets and exit")
+    return ap, ap.parse_args(argv)
+
+
+def _parse_override(item: str):
+    if "=" not in item:
+        raise ValueError(f"--env-override {item!r}: expected FIELD=VALUE")
+    k, v = item.split("=", 1)
+    try:
+        return k.strip(), json.loads(v)
+    except json.JSONDecodeError:
+        return k.strip(), v
+
+
+def build_config(args, backend: str):
+    """TrainConfig from the flags (pure Python). Raises ConfigError / ValueError on bad input."""
+    from mjx_biped.ppo import configs
+    from mjx_biped.ppo.trainer import check_env_overrides
+
+    preset = args.preset or "auto"
+    if preset == "auto":
+        preset = "gpu" if backend in ("gpu", "cuda", "rocm") else "cpu-smoke"
+    ppo = {k: v for k, v in dict(num_envs=args.num_envs, unroll_length=args.unroll_length,
+                                 minibatch_size=args.minibatch_size, num_epochs=args.epochs,
+                                 total_env_steps=args.total_steps, episode_length=args.episode_length).items()
+           if v is not None}
+    run = {k: v for k, v in dict(seed=args.seed, checkpoint_every_updates=args.checkpoint_every,
+                                 log_every_updates=args.log_every).items() if v is not None}
+    env_over = dict(_parse_override(x) for x in args.env_override)
+    cfg = configs.make_config(args.config or "config1", preset=preset, env=args.env or "biped",
+                              env_overrides=env_over, ppo_overrides=ppo, **run)
+    return cfg, preset
+
+
+def main(argv=None) -> int:
+    ap, args = parse_args(argv)
+    from mjx_biped.ppo import configs
+
+    if args.list:
+        for name, (_, over, desc) in configs.CONFIGS.items():
+            print(f"{name:14s} {desc}  env overrides: {over}")
+        for name, kw in configs.SIZE_PRESETS.items():
+            print(f"--preset {name:10s} {kw}")
+        return 0
+
+    import jax
+    if args.distributed:
+        jax.distributed.initialize()
+    from mjx_biped.ppo import runlog, trainer
+
+    try:
+        if args.resume:
+            given = [f"--{k.replace('_', '-')}" for k in ("config", "preset", "env", "num_envs", "unroll_length",
+                                                          "minibatch_size", "epochs", "total_steps", "seed",
+                                                          "episode_length", "run_dir", "checkpoint_every")
+                     if getattr(args, k) is not None] + (["--env-override"] if args.env_override else [])
+            if given:
+                raise configs.ConfigError(f"--resume continues the saved config; these flags cannot change it: "
+                                          f"{' '.join(given)}")
+            run_dir = Path(args.resume)
+            cfg = configs.TrainConfig.from_dict(runlog.read_config(run_dir))
+            if args.log_every is not None:
+                import dataclasses
+                cfg = dataclasses.replace(cfg, log_every_updates=args.log_every)
+            preset = "resumed"
+        else:
+            cfg, preset = build_config(args, jax.default_backend())
+            run_dir = Path(args.run_dir) if args.run_dir else Path("runs") / (
+                f"{cfg.name}-{preset}-{datetime.datetime.now(datetime.timezone.utc):%Y%m%dT%H%M%SZ}")
+        configs.validate(cfg, len(jax.devices()))
+        trainer.check_env_overrides(cfg)
+        if args.max_updates is not None and args.max_updates < 1:
+            raise configs.ConfigError("--max-updates must be >= 1")
+    except (configs.ConfigError, ValueError, FileNotFoundError) as e:
+        print(f"train.py: error: {e}", file=sys.stderr)
+        return 2
+
+    p = cfg.ppo
+    print(f"{cfg.name} ({configs.CONFIGS[cfg.name][2]}), preset {preset}, env {cfg.env} {cfg.env_overrides}")
+    print(f"{p.num_envs} envs x {p.unroll_length} steps = {p.samples_per_update} samples/update, "
+          f"{p.num_updates} updates for {p.total_env_steps:,} steps; minibatch {p.minibatch_size} "
+          f"({p.samples_per_update // p.minibatch_size} per epoch x {p.num_epochs} epochs); "
+          f"devices {[str(d) for d in jax.devices()]}; run dir {run_dir}")
+    trainer.train(cfg, run_dir, resume=bool(args.resume), num_updates=args.max_updates)
+    print(f"done: {run_dir}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
