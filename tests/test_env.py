@@ -209,7 +209,8 @@ def test_rsi_start_and_per_env_ramps(plane):
     s = reset(jax.random.split(jax.random.PRNGKey(2), N), jnp.full((N,), 1.2), ramps)
     clear = _sphere_clearance(env, s)
     np.testing.assert_allclose(clear.min(axis=1), 0.02, atol=1e-5)  # lowest foot point 2 cm above the ground
-    assert np.all(clear.max(axis=1) < 0.30)                         # both feet near the ground
+    per_foot = clear.reshape(N, 2, 4).min(axis=2)                  # lowest point of each foot
+    assert np.all(per_foot < 0.30)                                 # both feet near the ground (even on 15 deg)
     phases = np.asarray(s.info["phase"])
     assert np.unique(phases.round(4)).size == N and np.all((phases >= 0) & (phases < 1))
     for i in range(N):  # joints and joint velocities from the reference (RSI)
@@ -253,9 +254,16 @@ def test_step_metrics_by_hand(plane):
     terms = {k: s1.metrics[f"reward/{k}"] for k in R.TERMS}
     want = jax.vmap(lambda t, d: R.total(t, 0.0, d, CFG))(terms, s1.metrics["terminated"] > 0)
     np.testing.assert_allclose(s1.reward, want, rtol=1e-5)
-    # contact forces carry the robot's weight while both feet are down (90 kg, nearly static)
-    f = np.asarray(s1.metrics["force_right_n"] + s1.metrics["force_left_n"])
-    assert np.all(f >= 0) and np.median(f) > 300
+    # after landing (the RSI drop is 2 cm) the feet's normal forces carry the robot (weight 883 N)
+    total, s1 = [], s0
+    for _ in range(20):
+        s1 = step(s1, jnp.zeros((N, 7)))
+        fr, fl = np.asarray(s1.metrics["force_right_n"]), np.asarray(s1.metrics["force_left_n"])
+        assert np.all(fr >= 0) and np.all(fl >= 0)
+        phase = np.where((fr >= 10) & (fl >= 10), 0, np.where(fl >= 10, 1, np.where(fr >= 10, 2, 3)))
+        np.testing.assert_array_equal(np.asarray(s1.metrics["gait_phase"]), phase)
+        total.append(fr + fl)
+    assert np.all(np.max(total, axis=0) > 300)
 
 
 def test_terminations_and_truncation(plane):
@@ -281,16 +289,18 @@ def test_terminations_and_truncation(plane):
     np.testing.assert_array_equal(np.asarray(s3.info["truncation"])[~alive], 0.0)
 
 
-def test_rsi_off_and_speed_profile():
-    env = BipedEnv(generator=GEN, rsi=False, command_knots=3, command_knot_dt_s=0.02)
-    s = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(6), 2),
-                            speed_profile_mps=jnp.array([[0.5, 1.5, 2.0], [1.0, 1.0, 1.0]]))
-    np.testing.assert_array_equal(np.asarray(s.info["phase"]), 0.0)
+def test_rsi_switch_window_and_speed_profile():
+    keys = jax.random.split(jax.random.PRNGKey(6), 64)
+    off = BipedEnv(generator=GEN, rsi=False, command_knots=3, command_knot_dt_s=0.02)
+    np.testing.assert_array_equal(jax.vmap(off.initial_phase, (0, None))(keys, 1.1), 0.0)
+    paper = jax.vmap(BipedEnv(generator=GEN).initial_phase, (0, None))(keys, 1.1)
+    authors = jax.vmap(BipedEnv(generator=GEN, reward_preset="authors").initial_phase, (0, None))(keys, 1.1)
+    assert float(paper.max()) > 0.9 and float(authors.max()) <= 0.5 / 1.1 + 1e-6  # first 0.5 s of the cycle
+    info = {"speed_knots_mps": jnp.array([0.5, 1.5, 2.0])}
     t = jnp.array([0.0, 0.01, 0.02, 0.03, 0.1])
-    np.testing.assert_allclose(jax.vmap(lambda tt: env.command(jax.tree.map(lambda x: x[0], s.info), tt))(t),
-                               [0.5, 1.0, 1.5, 1.75, 2.0], rtol=1e-6)
+    np.testing.assert_allclose(jax.vmap(off.command, (None, 0))(info, t), [0.5, 1.0, 1.5, 1.75, 2.0], rtol=1e-6)
     with pytest.raises(ValueError, match=r"speed_profile_mps.*\(3,\)"):
-        env.reset(jax.random.PRNGKey(0), speed_profile_mps=jnp.ones(2))
+        off.reset(jax.random.PRNGKey(0), speed_profile_mps=jnp.ones(2))
 
 
 def test_256_envs_20_steps_no_nan_torso_none():
@@ -321,25 +331,35 @@ def test_noisy_terrain_per_env_height_fields():
     np.testing.assert_allclose(clear.min(axis=1), 0.02, atol=1e-5)   # flat start: same as the plane
     s = step(s, jnp.zeros((n, 7)))
     assert np.asarray(s.pipeline_state._impl.contact.dist).min() > -0.01
-    # move every robot to x = 6 m (rough terrain) and check MJX's height-field contacts against ground_height
-    x0 = 6.0
-
-    def contact_dist(info, qpos):
-        m = env.model_for(info)
-        d = mjx.make_data(m).replace(qpos=qpos)
-        return jax.jit(mjx.kinematics)(m, d) if False else mjx.collision(m, mjx.kinematics(m, d))
-    qpos = s.pipeline_state.qpos.at[:, 0].set(x0)
-    ground_x0 = jax.vmap(env.ground_height)(s.info, jnp.full((n,), x0))
-    qpos = qpos.at[:, 1].add(ground_x0)
-    d = jax.jit(jax.vmap(contact_dist))(s.info, qpos)
+    # move every robot to x = 6 m (rough terrain), lower it until its lowest sphere penetrates 1 mm, and check
+    # MJX's height-field contact distances against ground_height
     g = env._sphere_geoms
-    xyz = np.asarray(d.geom_xpos[:, g])
-    gh = np.asarray(jax.vmap(env.ground_height)(s.info, jnp.asarray(xyz[..., 0])))
-    vertical = xyz[..., 2] - M.CONTACT_SPHERE_RADIUS_M - gh                       # [n, 8]
-    dist = np.asarray(d._impl.contact.dist)                                          # [n, 32]
+
+    def touch_down(info, qpos):
+        m = env.model_for(info)
+        qpos = qpos.at[0].set(6.0)
+        d = mjx.kinematics(m, mjx.make_data(m).replace(qpos=qpos))
+        xyz = d.geom_xpos[g]
+        vertical = xyz[:, 2] - M.CONTACT_SPHERE_RADIUS_M - env.ground_height(info, xyz[:, 0])
+        d = mjx.kinematics(m, d.replace(qpos=qpos.at[1].add(-vertical.min() - 1e-3)))
+        xyz = d.geom_xpos[g]
+        vertical = xyz[:, 2] - M.CONTACT_SPHERE_RADIUS_M - env.ground_height(info, xyz[:, 0])
+        # steepest terrain slope within 10 cm of each sphere
+        near = xyz[:, 0:1] + jnp.linspace(-0.1, 0.1, 9)[None]
+        slope = jnp.abs(jnp.diff(env.ground_height(info, near), axis=1)).max(axis=1) / 0.025
+        return (mjx.collision(m, d)._impl.contact.dist, vertical, slope,
+                env.ground_height(info, jnp.float32(6.0)))
+
+    dist, vertical, slope, ground_x0 = jax.jit(jax.vmap(touch_down))(s.info, s.pipeline_state.qpos)
+    dist, vertical, slope = np.asarray(dist), np.asarray(vertical), np.asarray(slope)  # [n, 32], [n, 8], [n, 8]
     con = np.asarray(env._con_sphere)                                                # [32, 8]
     per_sphere = np.where(con[None] > 0, dist[..., None], np.inf).min(axis=1)        # [n, 8]
-    close = vertical < 0.005   # spheres touching or nearly: the contact distance is the height above terrain
-    assert close.sum() >= 4
-    np.testing.assert_allclose(per_sphere[close], vertical[close], atol=2e-3)
+    touching = vertical < 0
+    assert touching.any(axis=1).all()
+    # penetration of a 1 cm sphere measured vertically vs along the surface normal differs by up to
+    # r (1 - cos(slope angle)) (1 mm at 25 deg); on flat ground they agree
+    cos = 1.0 / np.sqrt(1.0 + slope ** 2)
+    tol = M.CONTACT_SPHERE_RADIUS_M * (1.0 - cos) + 2e-4
+    assert np.all(np.abs(per_sphere - vertical)[touching] <= tol[touching])
+    assert np.all(per_sphere[vertical > 0.02] > 0.01)  # spheres clear of the terrain get no contact
     assert len(set(np.round(np.asarray(ground_x0), 4))) == n  # each env really has its own terrain

@@ -325,10 +325,24 @@ def test_resume_equals_uninterrupted(tmp_path):
 
 def test_lstm_config_trains_and_checkpoints(tmp_path):
     cfg = dataclasses.replace(small_cfg("config2", minibatch_size=32), checkpoint_every_updates=1)
-    _, ts, hist = trainer.train(cfg, tmp_path / "run", num_updates=2, progress_line=False)
+    tr, ts, hist = trainer.train(cfg, tmp_path / "run", num_updates=2, progress_line=False)
     assert len(hist) == 2 and all(np.isfinite(h["total_loss"]) for h in hist)
     assert (tmp_path / "run" / "checkpoints" / "2").is_dir()
     assert ts.carry["policy"][0].shape == (16, 8)
+    # the evaluation loader rebuilds the policy from the checkpoint alone and acts like the trained state
+    from mjx_biped.ppo.policy import load_policy
+    pol = load_policy(tmp_path / "run")
+    assert pol.step == 2 and pol.config == cfg
+    obs = jax.random.normal(jax.random.PRNGKey(5), (16, 9))
+    reset = jnp.zeros(16)
+    _, a_loaded = pol.act(ts.carry, obs, reset)
+    _, dp, _ = tr.nets.step(ts.normalizer, ts.params, ts.carry, obs, reset)
+    np.testing.assert_allclose(np.asarray(a_loaded), np.asarray(tr.nets.distribution.mode(dp)), atol=1e-6)
+    assert np.abs(np.asarray(a_loaded)).max() <= 1.0
+    from mjx_biped.ppo.policy import export_policy
+    export_policy(tmp_path / "run", tmp_path / "exported")
+    _, a_exported = load_policy(tmp_path / "exported").act(ts.carry, obs, reset)
+    np.testing.assert_allclose(np.asarray(a_exported), np.asarray(a_loaded), atol=0)
     run = json.loads((tmp_path / "run" / "run.json").read_text())
     assert run["seed"] == 0 and "jax" in run["versions"] and run["devices"] and run["config"]["name"] == "config2"
     assert list((tmp_path / "run" / "tb").glob("events.out.tfevents.*"))
@@ -353,16 +367,23 @@ def test_cli_rejects_bad_flags_quickly(tmp_path):
     assert time.perf_counter() - t < 60
 
 
-def test_cli_trains_and_resumes_toy(tmp_path):
+def test_cli_trains_and_resumes_toy(tmp_path, capsys, monkeypatch):
+    """train.py's main() in this process (the subprocess path is covered by the bad-flag test)."""
+    sys.path.insert(0, str(ROOT))
+    import train as train_cli
     d = tmp_path / "cli"
     common = ["--num-envs", "8", "--unroll-length", "4", "--minibatch-size", "16", "--epochs", "1",
               "--total-steps", "96"]
-    r = run_cli("--config", "config1", "--env", "toy", *common, "--run-dir", str(d), "--max-updates", "2")
-    assert r.returncode == 0, r.stderr[-3000:]
-    assert "steps/s" in r.stdout and "ETA" in r.stdout and "speed err" in r.stdout and "ep len" in r.stdout
-    r = run_cli("--resume", str(d))
-    assert r.returncode == 0, r.stderr[-3000:]
-    assert "resumed from" in r.stdout
+    assert train_cli.main(["--config", "config1", "--env", "toy", *common, "--run-dir", str(d),
+                           "--max-updates", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "steps/s" in out and "ETA" in out and "speed err" in out and "ep len" in out and "ep reward" in out
+    assert train_cli.main(["--resume", str(d), "--seed", "1"]) == 2
+    assert "cannot change it: --seed" in capsys.readouterr().err
+    assert train_cli.main(["--resume", str(d)]) == 0
+    assert "resumed from" in capsys.readouterr().out
     rows = (d / "metrics.csv").read_text().strip().splitlines()
     assert len(rows) == 1 + 3  # 96 / 32 = 3 updates
     assert sorted(p.name for p in (d / "checkpoints").iterdir())[-1] == "3"
+    for f in ("config.json", "run.json", "run_resumed.json", "summary.json"):
+        assert (d / f).is_file(), f

@@ -160,6 +160,15 @@ class BipedEnv(Env):
         return q[0], q[1], q[2], dq[0] / period
 
     # ------------------------------------------------------------------ reset
+    def initial_phase(self, rng, period_s):
+        """RSI phase (cycles): uniform over the cycle, or over the first ``rsi_window_s`` seconds of it;
+        0 (right foot strike) with RSI off."""
+        cfg = self.config
+        if not cfg.rsi:
+            return jnp.zeros(())
+        span = 1.0 if cfg.rsi_window_s == 0 else jnp.minimum(cfg.rsi_window_s / period_s, 1.0)
+        return jax.random.uniform(rng, ()) * span
+
     def reset(self, rng: jax.Array, speed_mps=None, ramp_rad=None, speed_profile_mps=None, terrain_id=None,
               terrain_amplitude_m=None, phase=None, progress=None) -> State:
         """Start an episode. Unbatched (vmap it); every keyword overrides the config's draw for this env:
@@ -193,12 +202,7 @@ class BipedEnv(Env):
         v_cmd = knots[0]
         coeffs = self._coefficients(v_cmd)
         period = coeffs[2]
-        if phase is None:
-            if cfg.rsi:
-                span = 1.0 if cfg.rsi_window_s == 0 else jnp.minimum(cfg.rsi_window_s / period, 1.0)
-                phase = jax.random.uniform(k_phase, ()) * span
-            else:
-                phase = jnp.zeros(())
+        phase = self.initial_phase(k_phase, period) if phase is None else phase
         phase = jnp.mod(jnp.asarray(phase, jnp.float32), 1.0)
         q_ref_tuple = self._reference(coeffs, phase)
         q_ref, _, _, qd_ref = q_ref_tuple

@@ -160,7 +160,7 @@ def _rotation(demo: Demo, tr, dt):
     n = demo.n_steps(dt)
     s = M.rotation_success(tr["x_m"], tr["terminated"], n)
     cell, n_cells = demo.cells_index()
-    rule = M.cell_rule_success(s, cell, n_cells, max_failures=1)
+    rule = M.cell_rule_success(s, cell, n_cells)
     grid = s.reshape(demo.shape)
     return {"scalars": {"success_rotation": float(s.mean()), "success_cell_rule": float(rule.mean())},
             "arrays": {"ramp_deg": demo.axis("ramp_deg"), "speed_mps": demo.axis("speed_mps"),
@@ -193,8 +193,9 @@ def _tracking(demo: Demo, tr, dt):
     win = int(round(M.TRACKING_WINDOW_S / dt))
     e = M.tracking_errors(tr["x_m"], tr["terminated"], tr["speed_cmd_mps"], dt, win, w)
     v = M.smoothed_speed(tr["x_m"], dt, win)
-    return {"scalars": {"tracking_rmse_mps": float(np.nanmean(e["rmse_mps"])),
-                        "tracking_mean_error_mps": float(np.nanmean(e["mean_error_mps"])),
+    nanmean = lambda a: float(np.mean(a[np.isfinite(a)])) if np.isfinite(a).any() else float("nan")
+    return {"scalars": {"tracking_rmse_mps": nanmean(e["rmse_mps"]),
+                        "tracking_mean_error_mps": nanmean(e["mean_error_mps"]),
                         "tracking_fell_fraction": float(np.mean(e["fell"]))},
             "arrays": {"time_s": np.arange(tr["x_m"].shape[1]) * dt, "speed_cmd_mps": tr["speed_cmd_mps"],
                        "speed_actual_mps": v, "fall_step": M.fall_step(tr["terminated"])}}

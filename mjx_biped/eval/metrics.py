@@ -25,8 +25,8 @@ Definitions (FACTS.md "Evaluation (authors' code)" where it gives one; our choic
   least one surviving trial; the number of cells with none is reported beside it (``n_cells_all_fell``).
 * **Rotation success** of a trial: it survives the episode and its net forward displacement is >= 0 (authors:
   walking backwards counts as a failure). The Table-1 value is the mean over all trials of all cells.
-  (The authors' script instead calls a cell of 3 trials a success when at most one failed; that variant is
-  reported beside it as ``success_cell_rule``.)
+  (The authors' script instead calls a cell of 3 trials a success when at most one failed; that variant, as
+  "at least 2/3 of a cell's trials succeed", is reported beside it as ``success_cell_rule``.)
 * **Range** of a trial (noisy planes): the largest forward distance travelled at or before the fall (or the
   time limit), clipped to ``[0, cap]`` with cap = 10 m. The range of a cell is the maximum over its trials
   (authors' "max range"); the Table-1 value is the mean over cells.
@@ -48,6 +48,7 @@ TIME_LIMIT_S = 20.0           # ... within 20 s
 VELOCITY_WARMUP_S = 1.0       # our choice (the authors average from t = 0)
 TRACKING_WINDOW_S = 1.0       # our choice: about one stride
 SPEED_BAND = 0.10             # the +-10 % band of the velocity figure (paper)
+CELL_RULE_FRACTION = 2.0 / 3.0  # authors' rotation cell rule: at most 1 of 3 trials may fail
 
 
 # ------------------------------------------------------------------------------------------ validation
@@ -151,11 +152,14 @@ def rotation_success(x_m, terminated, n_steps) -> np.ndarray:
     return survived(terminated, n) & (x[:, n] - x[:, 0] >= 0.0)
 
 
-def cell_rule_success(trial_success, groups, n_groups, max_failures=1) -> np.ndarray:
-    """The authors' rotation-cell rule: a cell succeeds when at most ``max_failures`` of its trials failed."""
+def cell_rule_success(trial_success, groups, n_groups, min_fraction=CELL_RULE_FRACTION) -> np.ndarray:
+    """The authors' rotation-cell rule, generalised: a cell succeeds when at least ``min_fraction`` of its trials
+    succeed (authors: at most 1 failure of 3 trials, i.e. 2/3)."""
     s = np.asarray(trial_success, bool)
-    fails = np.bincount(np.asarray(groups, int), weights=(~s).astype(float), minlength=n_groups)
-    return fails <= max_failures
+    g = np.asarray(groups, int)
+    good = np.bincount(g, weights=s.astype(float), minlength=n_groups)
+    total = np.bincount(g, minlength=n_groups)
+    return (total > 0) & (good >= min_fraction * total - 1e-9)
 
 
 def max_range(x_m, terminated, n_steps, cap_m=RANGE_CAP_M) -> np.ndarray:
@@ -219,7 +223,9 @@ def tracking_errors(x_m, terminated, commanded_mps, dt_s, window_steps, warmup_s
     h = int(window_steps) // 2
     ok = (t >= int(warmup_steps)) & (t + h < fall_step(term)[:, None]) & np.isfinite(v)
     err = np.where(ok, v - cmd, np.nan)
-    with np.errstate(invalid="ignore"):
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)     # trials with nothing to compare give NaN
         return {"rmse_mps": np.sqrt(np.nanmean(err ** 2, axis=1)), "mean_error_mps": np.nanmean(err, axis=1),
                 "max_abs_error_mps": np.nanmax(np.abs(err), axis=1), "n_steps_compared": ok.sum(axis=1),
                 "fell": fall_step(term) <= T}

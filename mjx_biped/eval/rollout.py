@@ -72,7 +72,7 @@ class Rollout:
         return policy.arch_key == self.arch_key
 
     def run(self, demo, policy, *, seed: int = 0, batch: int | None = None, max_batch: int | None = None,
-            progress=None) -> dict[str, np.ndarray]:
+            progress=None, early_stop: bool = True) -> dict[str, np.ndarray]:
         """All trials of ``demo``: host traces ``{name: [N, T + 1, ...]}`` for ``ALWAYS_KEPT + demo.keep``,
         plus ``wall_s`` (float, compilation included), ``simulated_steps`` (int, per trial)."""
         if not self.compatible(policy):
@@ -116,7 +116,7 @@ class Rollout:
                 steps += self.segment_steps
                 if progress is not None:
                     progress.update(1)
-                if steps < T:
+                if early_stop and steps < T:
                     x = np.concatenate(recs["x_m"], axis=1)
                     term = np.concatenate(recs["terminated"], axis=1)
                     if demo.finished(x[:idx.size], term[:idx.size]).all():

@@ -33,6 +33,7 @@ class EvalConfig:
     max_batch: int | None = None          # split a demo into chunks of at most this many trials
     segment_steps: int = SEGMENT_STEPS
     progress: bool = True
+    early_stop: bool = True               # stop a demo once every trial is finished (benchmarks: False)
 
     def to_dict(self):
         return dataclasses.asdict(self)
@@ -104,7 +105,7 @@ class Evaluator:
             ro = self.rollout(env_key, env, policy)
             bar = _bar(f"{policy.label[:28]} | {d.name}", cfg.progress)
             traces = ro.run(d, policy, seed=cfg.seed, batch=batch_for[d.terrain], max_batch=cfg.max_batch,
-                            progress=bar)
+                            progress=bar, early_stop=cfg.early_stop)
             if bar is not None:
                 bar.close()
             summary = d.summarise(traces, env.config.ctrl_dt_s)

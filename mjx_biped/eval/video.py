@@ -81,16 +81,35 @@ def render_frames(model, qpos, *, height=DEFAULT_SIZE[0], width=DEFAULT_SIZE[1],
 
 def write_mp4(path, frames, fps=25) -> tuple[Path, int]:
     """Write frames (an iterable of equal-size RGB uint8 arrays) as H.264 MP4; returns (path, frame count)."""
-    import imageio.v2 as imageio
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.stem + ".tmp.mp4")
     n = 0
-    with imageio.get_writer(tmp, fps=fps, codec="libx264", macro_block_size=1, quality=7,
-                            ffmpeg_log_level="error") as w:
-        for f in frames:
-            w.append_data(np.asarray(f, dtype=np.uint8))
-            n += 1
+    try:
+        import imageio_ffmpeg  # noqa: F401  (the ffmpeg binary imageio writes MP4 with)
+        have_ffmpeg = True
+    except ImportError:
+        have_ffmpeg = False
+    if have_ffmpeg:
+        import imageio.v2 as imageio
+        with imageio.get_writer(tmp, fps=fps, codec="libx264", macro_block_size=1, quality=7,
+                                ffmpeg_log_level="error") as w:
+            for f in frames:
+                w.append_data(np.asarray(f, dtype=np.uint8))
+                n += 1
+    else:  # machines without imageio-ffmpeg (e.g. the offline GPU image) but with OpenCV: MPEG-4 part 2
+        import cv2
+        w = None
+        try:
+            for f in frames:
+                f = np.asarray(f, dtype=np.uint8)
+                if w is None:
+                    w = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, (f.shape[1], f.shape[0]))
+                w.write(f[:, :, ::-1])
+                n += 1
+        finally:
+            if w is not None:
+                w.release()
     if n == 0:
         tmp.unlink(missing_ok=True)
         raise ValueError(f"no frames to write to {path}")

@@ -18,10 +18,26 @@ def main(argv=None) -> int:
     ap.add_argument("--no-env", action="store_true", help="skip the closed loop through the environment")
     ap.add_argument("--env-speeds", type=float, nargs="+", default=[0.6, 1.2], metavar="MPS",
                     help="commanded speeds of the environment episodes (m/s)")
+    ap.add_argument("--transfer", action="store_true",
+                    help="also run the policy-transfer grid (flat and ramps, MJX vs PyBullet) with the scripted "
+                         "ReferencePD policy (no trained-policy loader exists yet)")
+    ap.add_argument("--transfer-speeds", type=float, nargs="+", default=[0.5, 1.0, 1.5], metavar="MPS")
+    ap.add_argument("--transfer-ramps", type=float, nargs="+", default=[-5.0, 0.0, 5.0], metavar="DEG")
     args = ap.parse_args(argv)
     from mjx_biped.parity.run import run_all
     t0 = time.perf_counter()
     run_all(args.out, use_mjx=not args.no_mjx, use_env=not args.no_env, env_speeds_mps=tuple(args.env_speeds))
+    if args.transfer:
+        import json
+        from pathlib import Path
+
+        from mjx_biped.env import BipedEnv
+        from mjx_biped.parity import envloop, transfer
+        env = BipedEnv(torso_actuation="world", reward_preset="authors")
+        rows = transfer.transfer_grid(env, envloop.ReferencePD(env), args.transfer_speeds, args.transfer_ramps)
+        (Path(args.out) / "transfer.json").write_text(json.dumps(rows, indent=1))
+        print("policy transfer, scripted ReferencePD (not a trained policy):")
+        print(transfer.table(rows))
     print(f"wrote {args.out}/summary.json and plots in {time.perf_counter() - t0:.1f} s")
     return 0
 

@@ -69,25 +69,13 @@ def run_closed_loop(sim, qpos0, qvel0, controller, n_steps: int, name: str) -> T
 
 
 def run_mjx_closed_loop(mj_model, qpos0, qvel0, controller, n_steps: int, name: str = "mjx") -> Trajectory:
-    """The closed loop of ``run_closed_loop`` in MJX (``controller(qpos, qvel, xp=jnp)`` must be jnp-traceable)."""
-    import jax
-    import jax.numpy as jnp
-    from mujoco import mjx
+    """The closed loop of ``run_closed_loop`` in MJX; ``controller`` must be a ``scenarios.PDHold``."""
+    from mjx_biped.parity.mujoco_twin import mjx_pd_rollout
+    from mjx_biped.parity.scenarios import PDHold
 
-    from mjx_biped.parity.mujoco_twin import _foot_force_decoder
-
-    mx = mjx.put_model(mj_model, impl="jax")
-    d0 = mjx.make_data(mx)
-    d0 = mjx.forward(mx, d0.replace(qpos=jnp.asarray(qpos0, d0.qpos.dtype), qvel=jnp.asarray(qvel0, d0.qvel.dtype)))
-    decode = _foot_force_decoder(mj_model, d0)
-
-    def body(d, _):
-        tau = controller(d.qpos, d.qvel, xp=jnp).astype(d.qpos.dtype)
-        d = mjx.step(mx, d.replace(ctrl=tau))
-        return d, (d.qpos, d.qvel, decode(d), tau)
-
-    out = jax.jit(lambda d: jax.lax.scan(body, d, None, length=n_steps)[1])(d0)
-    q, v, f, t = (np.asarray(x, np.float64) for x in out)
+    if not isinstance(controller, PDHold):
+        raise TypeError(f"MJX closed loops take a scenarios.PDHold, got {type(controller).__name__}")
+    q, v, f, t = mjx_pd_rollout(mj_model, qpos0, qvel0, controller, n_steps)
     return _traj(name, float(mj_model.opt.timestep), q, v, f, t)
 
 
@@ -124,28 +112,33 @@ def first_exceeding_s(err, time_s, threshold) -> float | None:
 
 
 def contact_events(force_n, time_s, threshold_n: float = LOADED_THRESHOLD_N) -> list[dict]:
-    """Loading / unloading events of each foot: [{foot, kind ("touchdown" | "liftoff"), time_s}]."""
+    """Loading / unloading events of each foot: [{foot, kind ("touchdown" | "liftoff"), time_s}]. The feet
+    count as unloaded before the first sample, so a foot loaded on the first step has a touchdown there."""
     out = []
     for side, foot in enumerate(("right", "left")):
-        loaded = force_n[:, side] >= threshold_n
-        changes = np.flatnonzero(np.diff(loaded.astype(int)))
-        for c in changes:
+        loaded = np.concatenate([[False], force_n[:, side] >= threshold_n])
+        for c in np.flatnonzero(np.diff(loaded.astype(int))):
             out.append({"foot": foot, "kind": "touchdown" if loaded[c + 1] else "liftoff",
-                        "time_s": float(time_s[c + 1])})
+                        "time_s": float(time_s[c])})
     return out
 
 
-def contact_timing(ref: Trajectory, other: Trajectory, threshold_n: float = LOADED_THRESHOLD_N) -> dict:
-    """Pair each of ``ref``'s contact events with the nearest event of the same foot and kind in ``other``:
-    time offsets (s, other - ref), unmatched counts, and the fraction of time both agree on each foot's
-    loaded state."""
+CONTACT_PAIR_WINDOW_S = 0.05
+
+
+def contact_timing(ref: Trajectory, other: Trajectory, threshold_n: float = LOADED_THRESHOLD_N,
+                   window_s: float = CONTACT_PAIR_WINDOW_S) -> dict:
+    """Pair each of ``ref``'s contact events with the nearest unpaired event of the same foot and kind in
+    ``other`` no more than ``window_s`` away: time offsets (s, other - ref), unmatched counts, and the
+    fraction of time both agree on each foot's loaded state."""
     n = min(ref.time_s.size, other.time_s.size)
     ea = contact_events(ref.foot_force_n[:n], ref.time_s[:n], threshold_n)
     eb = contact_events(other.foot_force_n[:n], other.time_s[:n], threshold_n)
     pairs, used = [], set()
     for e in ea:
         cands = [(abs(f["time_s"] - e["time_s"]), k) for k, f in enumerate(eb)
-                 if f["foot"] == e["foot"] and f["kind"] == e["kind"] and k not in used]
+                 if f["foot"] == e["foot"] and f["kind"] == e["kind"] and k not in used
+                 and abs(f["time_s"] - e["time_s"]) <= window_s]
         if cands:
             _, k = min(cands)
             used.add(k)

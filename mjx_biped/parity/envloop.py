@@ -25,14 +25,27 @@ from mjx_biped import model as model_lib
 from mjx_biped.parity.compare import Trajectory
 
 
-class ReferencePD:
-    """A scripted policy from the observation alone: PD on the reference for the leg joints and, with the
-    "world" torso actuation, PD of the torso pitch to upright; ``action = clip(tau / max_tau, -1, 1)``."""
+# ReferencePD gains by joint kind. At the 100 Hz control rate an explicit PD is stable only if
+# kd dt / I < 2 and kp dt^2 / I < ~1 with I the joint's smallest effective inertia (free foot about the
+# ankle ~0.012 kg m^2, shank + foot about the knee ~0.5, the leg about the hip ~2, the robot about the
+# world-torso torque >= 1.5), so the ankle gains are small; the world torso torque is stiff.
+REFPD_KP_NM_PER_RAD = {"torso": 2000.0, "hip": 300.0, "knee": 300.0, "ankle": 100.0}
+REFPD_KD_NMS_PER_RAD = {"torso": 200.0, "hip": 30.0, "knee": 30.0, "ankle": 1.0}
 
-    def __init__(self, env, kp_nm_per_rad: float = 300.0, kd_nms_per_rad: float = 30.0):
+
+class ReferencePD:
+    """A scripted policy from the observation alone: PD on the gait reference for the leg joints and, with
+    the "world" torso actuation, PD of the torso pitch to upright; ``action = clip(tau / max_tau, -1, 1)``.
+    It does not walk (it falls within ~0.3 - 2 s); it exercises the closed loop, it is not a result."""
+
+    def __init__(self, env, kp_nm_per_rad=None, kd_nms_per_rad=None):
         from mjx_biped.env import observation as obs_lib
         self._obs = obs_lib
-        self.kp, self.kd = kp_nm_per_rad, kd_nms_per_rad
+        kind = lambda n: n.split("_")[-1]
+        kp = REFPD_KP_NM_PER_RAD if kp_nm_per_rad is None else kp_nm_per_rad
+        kd = REFPD_KD_NMS_PER_RAD if kd_nms_per_rad is None else kd_nms_per_rad
+        self.kp = np.array([kp[kind(n)] for n in model_lib.JOINT_NAMES])
+        self.kd = np.array([kd[kind(n)] for n in model_lib.JOINT_NAMES])
         cfg = env.config
         self.actuated = np.asarray(model_lib.actuated_joints(cfg.torso_actuation))
         self.max_tau = np.asarray(cfg.max_torque_nm)[self.actuated]

@@ -104,26 +104,69 @@ def _foot_force_decoder(mj_model: mujoco.MjModel, d0):
 
     def decode(d):
         return jnp.sum(d._impl.efc_force[rows], axis=-1) @ onehot.astype(d.qpos.dtype)
+    decode.rows, decode.onehot = rows, onehot
     return decode
 
 
-def mjx_rollout(mj_model: mujoco.MjModel, qpos0, qvel0, torques_nm):
-    """Open-loop MJX rollout: ``torques_nm [T, nu]`` applied one per 1 ms step from ``(qpos0, qvel0)``.
-    Returns (qpos ``[T, nq]``, qvel ``[T, nv]``, foot normal forces ``[T, 2]``) as float64 numpy arrays, the
-    state after each step."""
-    import jax
+def _mjx_start(mj_model, qpos0, qvel0):
     import jax.numpy as jnp
     from mujoco import mjx
 
     mx = mjx.put_model(mj_model, impl="jax")
     d0 = mjx.make_data(mx)
     d0 = mjx.forward(mx, d0.replace(qpos=jnp.asarray(qpos0, d0.qpos.dtype), qvel=jnp.asarray(qvel0, d0.qvel.dtype)))
-    decode = _foot_force_decoder(mj_model, d0)
+    return mx, d0, _foot_force_decoder(mj_model, d0)
 
-    def body(d, tau):
-        d = mjx.step(mx, d.replace(ctrl=tau))
-        return d, (d.qpos, d.qvel, decode(d))
 
-    run = jax.jit(lambda d, taus: jax.lax.scan(body, d, taus)[1])
-    qpos, qvel, force = run(d0, jnp.asarray(torques_nm, d0.qpos.dtype))
-    return np.asarray(qpos, np.float64), np.asarray(qvel, np.float64), np.asarray(force, np.float64)
+_JIT_CACHE = {}
+
+
+def _jitted(kind):
+    """One jitted scan per kind, the model an argument: models of the same structure share a compilation."""
+    if kind in _JIT_CACHE:
+        return _JIT_CACHE[kind]
+    import jax
+    import jax.numpy as jnp
+    from mujoco import mjx
+
+    if kind == "open":
+        def run(mx, d0, taus, rows, onehot):
+            def body(d, tau):
+                d = mjx.step(mx, d.replace(ctrl=tau))
+                return d, (d.qpos, d.qvel, jnp.sum(d._impl.efc_force[rows], axis=-1) @ onehot)
+            return jax.lax.scan(body, d0, taus)[1]
+        fn = jax.jit(run)
+    else:
+        def run(mx, d0, pd, rows, onehot, n_steps):
+            def body(d, _):
+                tau = jnp.clip(pd["gain"] * (pd["kp"] * (pd["target"] - d.qpos[pd["qadr"]]) - pd["kd"] * d.qvel[pd["dadr"]]),
+                               pd["lo"], pd["hi"]).astype(d.qpos.dtype)
+                d = mjx.step(mx, d.replace(ctrl=tau))
+                return d, (d.qpos, d.qvel, jnp.sum(d._impl.efc_force[rows], axis=-1) @ onehot, tau)
+            return jax.lax.scan(body, d0, None, length=n_steps)[1]
+        fn = jax.jit(run, static_argnames="n_steps")
+    _JIT_CACHE[kind] = fn
+    return fn
+
+
+def mjx_rollout(mj_model: mujoco.MjModel, qpos0, qvel0, torques_nm):
+    """Open-loop MJX rollout: ``torques_nm [T, nu]`` applied one per 1 ms step from ``(qpos0, qvel0)``.
+    Returns (qpos ``[T, nq]``, qvel ``[T, nv]``, foot normal forces ``[T, 2]``) as float64 numpy arrays, the
+    state after each step."""
+    import jax.numpy as jnp
+    mx, d0, dec = _mjx_start(mj_model, qpos0, qvel0)
+    out = _jitted("open")(mx, d0, jnp.asarray(torques_nm, d0.qpos.dtype), dec.rows, dec.onehot.astype(d0.qpos.dtype))
+    return tuple(np.asarray(x, np.float64) for x in out)
+
+
+def mjx_pd_rollout(mj_model: mujoco.MjModel, qpos0, qvel0, pd, n_steps: int):
+    """Closed-loop MJX rollout under a ``scenarios.PDHold`` (evaluated from MJX's own state every step).
+    Returns (qpos, qvel, foot forces, torques) ``[n_steps, ...]`` as float64 numpy arrays."""
+    import jax.numpy as jnp
+    mx, d0, dec = _mjx_start(mj_model, qpos0, qvel0)
+    dt = d0.qpos.dtype
+    params = {"gain": jnp.asarray(pd.gain, dt), "kp": jnp.asarray(pd.kp, dt), "kd": jnp.asarray(pd.kd, dt),
+              "target": jnp.asarray(pd.target, dt), "lo": jnp.asarray(pd.lo, dt), "hi": jnp.asarray(pd.hi, dt),
+              "qadr": jnp.asarray(pd.qadr), "dadr": jnp.asarray(pd.dadr)}
+    out = _jitted("pd")(mx, d0, params, dec.rows, dec.onehot.astype(dt), n_steps=int(n_steps))
+    return tuple(np.asarray(x, np.float64) for x in out)

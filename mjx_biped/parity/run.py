@@ -124,7 +124,7 @@ def run_all(out_dir, use_mjx: bool = True, use_env: bool = True, env_speeds_mps=
 
 def run_env_episodes(out_dir: Path, speeds_mps, episode_s: float = 3.0) -> dict:
     """The scripted ``ReferencePD`` policy through the environment (flat ground, phase 0) in MJX (the env),
-    MuJoCo C and PyBullet (``EnvMirror``)."""
+    MuJoCo C and PyBullet (``EnvMirror``), compared until the first of them terminates."""
     import jax
 
     from mjx_biped.env import BipedEnv
@@ -140,16 +140,20 @@ def run_env_episodes(out_dir: Path, speeds_mps, episode_s: float = 3.0) -> dict:
     n = int(round(episode_s / env.config.ctrl_dt_s))
     for v in speeds_mps:
         st = reset(jax.random.PRNGKey(0), speed_mps=v, ramp_rad=0.0, phase=0.0)
-        eps = [envloop.run_twin_episode(env, MujocoBiped("world"), st, policy, n, "mujoco", stop_on_termination=False)]
-        eps.append(envloop.run_twin_episode(env, BulletBiped("world"), st, policy, n, "bullet",
-                                            stop_on_termination=False))
-        eps.append(envloop.run_mjx_episode(env, st, policy, n, stop_on_termination=False, step_fn=step))
-        term = {e.traj.sim: (None if e.terminated_step is None else (e.terminated_step + 1) * env.config.ctrl_dt_s)
-                for e in eps}
-        name = f"env_refpd_{v:.1f}mps"
+        t0 = time.perf_counter()
+        eps = [envloop.run_twin_episode(env, MujocoBiped("world"), st, policy, n, "mujoco")]
+        t1 = time.perf_counter()
+        with BulletBiped("world") as bu:
+            eps.append(envloop.run_twin_episode(env, bu, st, policy, n, "bullet"))
+        t2 = time.perf_counter()
+        eps.append(envloop.run_mjx_episode(env, st, policy, n, step_fn=step))
+        timing = {"mujoco_s": t1 - t0, "bullet_s": t2 - t1, "mjx_s": time.perf_counter() - t2}
+        dt = env.config.ctrl_dt_s
+        term = {e.traj.sim: (None if e.terminated_step is None else (e.terminated_step + 1) * dt) for e in eps}
         k = min(e.traj.qpos.shape[0] for e in eps)
-        _record(out_dir, name, env.mj_model, [e.traj for e in eps], {}, report,
-                f"closed loop through the env, scripted ReferencePD policy, v_cmd {v} m/s; termination (s): {term}")
+        name = f"env_refpd_{v:.1f}mps"
+        _record(out_dir, name, env.mj_model, [truncate(e.traj, k) for e in eps], timing, report,
+                f"env closed loop, scripted ReferencePD (falls), v_cmd {v} m/s, until the first termination; "
+                f"termination (s): {term}")
         report[name]["termination_s"] = term
-        report[name]["distance_m"] = {e.traj.sim: float(e.traj.qpos[k - 1, 0] - e.traj.qpos[0, 0]) for e in eps}
     return report

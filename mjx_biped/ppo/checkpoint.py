@@ -12,7 +12,14 @@ from __future__ import annotations
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import orbax.checkpoint as ocp
+
+
+def _fill_empty(tree):
+    """Orbax cannot write zero-size arrays (MJX Data has some, e.g. ``act`` when there are no actuator
+    states): they are stored as a one-element placeholder and put back from the target on restore."""
+    return jax.tree.map(lambda x: jnp.zeros((1,), x.dtype) if getattr(x, "size", 1) == 0 else x, tree)
 
 
 def _manager(directory, keep: int | None = 3) -> ocp.CheckpointManager:
@@ -23,7 +30,7 @@ def _manager(directory, keep: int | None = 3) -> ocp.CheckpointManager:
 def save(directory, step: int, train_state, config: dict, keep: int | None = 3) -> Path:
     """Write checkpoint ``step`` (the update counter) under ``directory``; returns its path."""
     with _manager(directory, keep) as mngr:
-        mngr.save(step, args=ocp.args.Composite(state=ocp.args.StandardSave(train_state),
+        mngr.save(step, args=ocp.args.Composite(state=ocp.args.StandardSave(_fill_empty(train_state)),
                                                 config=ocp.args.JsonSave(config)), force=True)
         mngr.wait_until_finished()
     return Path(directory) / str(step)
@@ -43,10 +50,11 @@ def restore(directory, target, step: int | None = None):
         step = mngr.latest_step() if step is None else step
         if step is None:
             raise FileNotFoundError(f"no checkpoint in {directory}")
-        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, target)
+        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, _fill_empty(target))
         out = mngr.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract),
                                                          config=ocp.args.JsonRestore()))
-    return out["state"], out["config"], step
+    state = jax.tree.map(lambda t, r: t if getattr(t, "size", 1) == 0 else r, target, out["state"])
+    return state, out["config"], step
 
 
 def restore_params(directory, step: int | None = None) -> tuple[dict, dict, int]:

@@ -176,9 +176,9 @@ SIZE_PRESETS: dict[str, dict[str, Any]] = {
     # and sample reuse; 8192 envs x 16 steps (256 = 16 segments of 16 steps for the LSTMs), 115 updates.
     "gpu-paper": dict(total_env_steps=15_000_000, num_envs=8192, unroll_length=16, minibatch_size=256),
     # A run of a few minutes on a 2-core CPU (compilation included); it does not learn to walk.
-    "cpu-smoke": dict(total_env_steps=10 * 32 * 16, num_envs=32, unroll_length=16, minibatch_size=128),
+    "cpu-smoke": dict(total_env_steps=40 * 32 * 16, num_envs=32, unroll_length=16, minibatch_size=128),
 }
-SIZE_PRESET_RUN = {"gpu": dict(checkpoint_every_updates=10), "gpu-paper": dict(checkpoint_every_updates=10),
+SIZE_PRESET_RUN = {"gpu": dict(checkpoint_every_updates=25), "gpu-paper": dict(checkpoint_every_updates=25),
                    "cpu-smoke": dict(checkpoint_every_updates=10)}
 
 

@@ -36,9 +36,29 @@ class Transition(NamedTuple):
     reset: jax.Array         # 1 where this step starts a new episode
 
 
+class TerminationOnlyDone(brax_wrappers.Wrapper):
+    """For an environment that truncates its own episodes (sets ``done`` and ``info["truncation"]`` at its
+    episode length, as mjx_biped.env.BipedEnv does): pass on ``done`` for terminations only, so that brax's
+    EpisodeWrapper, which expects brax's convention (done = termination; the wrapper adds the time limit),
+    flags the time limit as a truncation (bootstrapped) and not as a termination."""
+
+    def step(self, state: State, action: jax.Array) -> State:
+        s = self.env.step(state, action)
+        return s.replace(done=s.done * (1.0 - s.info["truncation"].astype(s.done.dtype)))
+
+
+def env_truncates_itself(env: Env) -> bool:
+    info = jax.eval_shape(env.reset, jax.random.PRNGKey(0)).info
+    return "truncation" in info
+
+
 def wrap_for_training(env: Env, episode_length: int) -> Env:
-    """brax's VmapWrapper + EpisodeWrapper (no auto-reset: see the module docstring)."""
-    return brax_wrappers.EpisodeWrapper(brax_wrappers.VmapWrapper(env), episode_length, action_repeat=1)
+    """brax's VmapWrapper + EpisodeWrapper (no auto-reset: see the module docstring); the episode length
+    (control steps) is the EpisodeWrapper's."""
+    inner = brax_wrappers.VmapWrapper(env)
+    if env_truncates_itself(env):
+        inner = TerminationOnlyDone(inner)
+    return brax_wrappers.EpisodeWrapper(inner, episode_length, action_repeat=1)
 
 
 def tree_where(cond, x, y):
@@ -63,7 +83,8 @@ class EpisodeStats(NamedTuple):
     reward: jax.Array
     length: jax.Array
     metrics: dict        # name -> sum over ended episodes of (episode sum of the metric / episode length)
-    step_metrics: dict   # name -> sum over all steps of the per-step metric
+    speed_error: jax.Array  # sum over ended episodes of |mean speed - mean commanded speed| (m/s)
+    step_metrics: dict   # name -> sum over all steps of the per-step metric (speed_error_mps: |v - v*|)
 
 
 def unroll(env: Env, nets, normalizer_params, params, state: State, reset_state: State, carry, key,
@@ -81,8 +102,10 @@ def unroll(env: Env, nets, normalizer_params, params, state: State, reset_state:
     dist = nets.distribution
     metric_names = sorted(state.metrics.keys())
     zeros = jnp.zeros(state.done.shape, jnp.float32)
-    stats0 = EpisodeStats(zeros, zeros, zeros, {k: zeros for k in metric_names},
-                          {k: zeros for k in metric_names})
+    stats0 = EpisodeStats(zeros, zeros, zeros, {k: zeros for k in metric_names}, zeros,
+                          {k: zeros for k in metric_names + (["speed_error_mps"] if "speed_mps" in metric_names
+                                                              and "speed_cmd_mps" in metric_names else [])})
+    has_speed = "speed_mps" in metric_names and "speed_cmd_mps" in metric_names
 
     def body(c, t):
         state, carry, key, stats = c
@@ -108,7 +131,11 @@ def unroll(env: Env, nets, normalizer_params, params, state: State, reset_state:
             reward=stats.reward + done * em["sum_reward"],
             length=stats.length + done * em["length"],
             metrics={k: stats.metrics[k] + done * em[k] / length for k in metric_names},
-            step_metrics={k: stats.step_metrics[k] + nstate.metrics[k] for k in metric_names})
+            speed_error=stats.speed_error + (done * jnp.abs(em["speed_mps"] - em["speed_cmd_mps"]) / length
+                                             if has_speed else 0.0),
+            step_metrics={**{k: stats.step_metrics[k] + nstate.metrics[k] for k in metric_names},
+                          **({"speed_error_mps": stats.step_metrics["speed_error_mps"] + jnp.abs(
+                              nstate.metrics["speed_mps"] - nstate.metrics["speed_cmd_mps"])} if has_speed else {})})
         return (nstate, carry, key, stats), tr
 
     carry0 = carry

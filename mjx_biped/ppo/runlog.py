@@ -63,7 +63,7 @@ def progress_line(row: dict, last_update: int, samples_per_update: int, eta_s: f
 
 
 class RunLogger:
-    def __init__(self, run_dir, cfg, *, resume: bool = False, log=print):
+    def __init__(self, run_dir, cfg, *, resume: bool = False, resume_update: int | None = None, log=print):
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         if not resume:
@@ -73,9 +73,15 @@ class RunLogger:
         self.csv_path = self.run_dir / "metrics.csv"
         self._fields = None
         if resume and self.csv_path.exists():
-            with self.csv_path.open() as fh:
-                header = fh.readline().strip()
+            lines = self.csv_path.read_text().splitlines()
+            header = lines[0].strip() if lines else ""
             self._fields = header.split(",") if header else None
+            if resume_update is not None and lines:
+                # rows written after the checkpoint we resume from are dropped (they will be redone)
+                keep = [lines[0]] + [l for l in lines[1:] if l and int(l.split(",")[0]) <= resume_update]
+                tmp = self.csv_path.with_suffix(".csv.tmp")
+                tmp.write_text("\n".join(keep) + "\n")
+                tmp.replace(self.csv_path)
         self._fh = None
         try:
             from tensorboardX import SummaryWriter

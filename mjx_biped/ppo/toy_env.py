@@ -5,7 +5,7 @@ A cart on a line carries an inverted pendulum (the "torso"); it must move at a c
 episode while keeping the pendulum near a periodic reference angle (a stand-in for the gait reference).
 Same interface as the biped env: actions in [-1, 1]; ``info["progress"]`` read for the imitation-decay
 weights (w_imitation = 1 - alpha p, w_gait = 1 + alpha p); ``metrics["reward/<term>"]`` and
-``metrics["speed_error_mps"]``; termination (pendulum past 0.8 rad) with the reward set to -10; and the
+``metrics["speed_mps"]`` / ``metrics["speed_cmd_mps"]``; termination (pendulum past 0.8 rad) with the reward set to -10; and the
 ablation switches of the biped's config (``rsi``, ``imitation_reward``, ``reference_in_observation``).
 """
 
@@ -69,7 +69,7 @@ class ToyEnv(Env):
         prev_a = jnp.zeros(self.action_size)
         zero = jnp.float32(0.0)
         metrics = {"reward/imitation": zero, "reward/alive": zero, "reward/speed": zero,
-                   "reward/torque": zero, "speed_error_mps": zero}
+                   "reward/torque": zero, "speed_mps": zero, "speed_cmd_mps": v_ref}
         info = {"progress": zero, "v_ref": v_ref, "phase": phase, "s": s, "prev_action": prev_a}
         return State(pipeline_state=None, obs=self._obs(s, v_ref, phase, prev_a), reward=zero, done=zero,
                      metrics=metrics, info=info)
@@ -99,6 +99,6 @@ class ToyEnv(Env):
         s2 = jnp.stack([x2, v2, th2, om2])
         info = dict(state.info, s=s2, phase=phase, prev_action=a)
         metrics = {"reward/imitation": r_im, "reward/alive": r_alive, "reward/speed": r_speed,
-                   "reward/torque": r_torque, "speed_error_mps": speed_err}
+                   "reward/torque": r_torque, "speed_mps": v2, "speed_cmd_mps": state.info["v_ref"]}
         return state.replace(obs=self._obs(s2, state.info["v_ref"], phase, a), reward=reward,
                              done=fell.astype(jnp.float32), metrics=metrics, info=info)

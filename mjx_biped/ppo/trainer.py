@@ -115,7 +115,8 @@ def _strong(tree):
     return jax.tree.map(lambda x: jnp.asarray(x, dtype=jnp.asarray(x).dtype), tree)
 
 
-def _specs(recurrent_or_mlp_state: TrainState) -> TrainState:
+def _specs() -> TrainState:
+    """Replicated: parameters, optimizer, normaliser, key, counter. Split over devices: envs and carries."""
     return TrainState(params=P(), opt_state=P(), normalizer=P(), env_state=P(AXIS), carry=P(AXIS), key=P(),
                       update=P())
 
@@ -135,7 +136,7 @@ def build(cfg: TrainConfig, devices=None, env=None) -> Trainer:
     nets = make_actor_critic(net_cfg, obs_size, int(raw_env.action_size), p.normalize_observations)
     optimizer = make_optimizer(p)
     mesh = Mesh(np.asarray(devices), (AXIS,))
-    spec = _specs(None)
+    spec = _specs()
 
     n_local = p.num_envs // D
     T = p.unroll_length
@@ -245,7 +246,11 @@ def build(cfg: TrainConfig, devices=None, env=None) -> Trainer:
         })
         for k in stats.metrics:
             metrics[f"episode/{k}"] = per_ep(stats.metrics[k])
+        for k in stats.step_metrics:
             metrics[f"step/{k}"] = psum(stats.step_metrics[k]) / n_steps
+        if "speed_error_mps" in stats.step_metrics:
+            # |episode-mean speed - episode-mean commanded speed| over the episodes that ended
+            metrics["episode/speed_error_mps"] = per_ep(stats.speed_error)
         new = TrainState(params=params, opt_state=opt_state, normalizer=normalizer, env_state=state,
                          carry=carry, key=key, update=ts.update + 1)
         return new, metrics
@@ -267,6 +272,12 @@ def state_for_checkpoint(trainer: Trainer, ts: TrainState) -> TrainState:
     if trainer.cfg.checkpoint_env_state:
         return ts
     return ts.replace(env_state=None, carry=None)
+
+
+def checkpoint_meta(trainer: Trainer) -> dict:
+    """What a checkpoint's JSON holds beside the arrays: enough to rebuild the policy without the env."""
+    return {"train_config": trainer.cfg.to_dict(), "observation_size": int(trainer.raw_env.observation_size),
+            "action_size": int(trainer.raw_env.action_size), "samples_per_update": trainer.cfg.ppo.samples_per_update}
 
 
 def fmt_duration(s: float) -> str:
@@ -308,7 +319,8 @@ def train(cfg: TrainConfig, run_dir: str | Path | None, *, resume: bool = False,
         ts = restored
         log(f"resumed from {ckpt_dir / str(step)} at update {int(ts.update)}")
 
-    logger = runlog.RunLogger(run_dir, cfg, resume=resume, log=log) if run_dir is not None else None
+    logger = (runlog.RunLogger(run_dir, cfg, resume=resume, resume_update=int(ts.update), log=log)
+              if run_dir is not None else None)
     last = p.num_updates if num_updates is None else min(num_updates, p.num_updates)
     start_update = int(ts.update)
     history = []
@@ -335,10 +347,10 @@ def train(cfg: TrainConfig, run_dir: str | Path | None, *, resume: bool = False,
             log(runlog.progress_line(row, last, p.samples_per_update, eta))
         if ckpt_dir is not None and cfg.checkpoint_every_updates and done_updates % cfg.checkpoint_every_updates == 0 \
                 and done_updates != last:
-            ckpt_lib.save(ckpt_dir, done_updates, state_for_checkpoint(trainer, ts), cfg.to_dict(),
+            ckpt_lib.save(ckpt_dir, done_updates, state_for_checkpoint(trainer, ts), checkpoint_meta(trainer),
                           cfg.keep_checkpoints)
     if ckpt_dir is not None and last > start_update:
-        ckpt_lib.save(ckpt_dir, last, state_for_checkpoint(trainer, ts), cfg.to_dict(), cfg.keep_checkpoints)
+        ckpt_lib.save(ckpt_dir, last, state_for_checkpoint(trainer, ts), checkpoint_meta(trainer), cfg.keep_checkpoints)
     if logger is not None:
         logger.close(total_wall_s=time.perf_counter() - t_start,
                      first_update_s=(t_first - t_loop0) if t_first else None)

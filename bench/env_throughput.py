@@ -1,0 +1,85 @@
+"""Environment steps per second against the number of environments, beside raw ``vmap(mjx.step)``.
+
+One environment step = one 10 ms control step = 10 physics steps + reference (generator network), rewards and
+observation. The ceiling ("raw") is ``vmap`` of a ``lax.scan`` of 10 ``mjx.step`` of the same model with
+constant controls, so the ratio env/raw is the overhead of everything but the physics.
+
+    python bench/env_throughput.py                       # CPU-sized defaults
+    python bench/env_throughput.py --num-envs 1024 8192 32768 --steps 50 --terrain plane
+
+Prints a table: num_envs, env steps/s, raw steps/s (both in 10 ms control steps), ratio, and the raw rate in
+1 ms physics steps. Timings exclude compilation; each row runs
+``--steps`` control steps inside one jitted ``lax.scan`` after a warm-up call.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import jax
+import jax.numpy as jnp
+from mujoco import mjx
+
+from mjx_biped.env import BipedEnv
+
+
+def _time(fn, *args, repeats: int = 2) -> float:
+    jax.block_until_ready(fn(*args))  # compile + warm up
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def bench(num_envs: int, steps: int, terrain: str, torso_actuation: str) -> tuple[float, float]:
+    kw = {"ramp_range_deg": (0.0, 0.0)} if terrain == "noisy" else {}
+    env = BipedEnv(terrain=terrain, torso_actuation=torso_actuation, **kw)
+    state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), num_envs))
+    actions = 0.1 * jax.random.normal(jax.random.PRNGKey(1), (steps, num_envs, env.action_size))
+
+    @jax.jit
+    def env_rollout(state, actions):
+        def body(s, a):
+            s = jax.vmap(env.step)(s, a)
+            return s, s.reward
+        return jax.lax.scan(body, state, actions)[1]
+
+    m = env.mx
+    n_sub = env.config.n_substeps
+
+    @jax.jit
+    def raw_rollout(data, actions):
+        def ctrl_step(d, a):
+            def sub(d, _):
+                return mjx.step(m, d), None
+            d = d.replace(ctrl=a * env._max_torque)
+            return jax.lax.scan(sub, d, None, length=n_sub)[0], None
+        return jax.lax.scan(lambda d, a: jax.vmap(ctrl_step)(d, a), data, actions)[0].qpos
+
+    t_env = _time(env_rollout, state, actions)
+    t_raw = _time(raw_rollout, state.pipeline_state, actions)
+    return num_envs * steps / t_env, num_envs * steps / t_raw
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--num-envs", type=int, nargs="+", default=[4, 32, 128])
+    p.add_argument("--steps", type=int, default=20, help="control steps (10 ms each) per timed rollout")
+    p.add_argument("--terrain", default="plane", choices=["plane", "noisy"])
+    p.add_argument("--torso-actuation", default="world", choices=["world", "none"])
+    a = p.parse_args()
+    print(f"device: {jax.devices()[0].device_kind} ({jax.default_backend()}), terrain={a.terrain}, "
+          f"torso_actuation={a.torso_actuation}, {a.steps} control steps x 10 physics steps")
+    print(f"{'num_envs':>9} {'env steps/s':>13} {'raw steps/s':>13} {'ratio':>7} {'raw physics steps/s':>20}")
+    n_sub = 10
+    for n in a.num_envs:
+        env_sps, raw_sps = bench(n, a.steps, a.terrain, a.torso_actuation)
+        print(f"{n:>9d} {env_sps:>13.0f} {raw_sps:>13.0f} {env_sps / raw_sps:>7.2f} {raw_sps * n_sub:>20.0f}",
+              flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,74 @@
+#!/usr/bin/env python
+"""Throughput of the evaluation grids: grid size, rollouts/s, env steps/s and wall time per demo.
+
+    python bench/eval_throughput.py                         # full Table-1 grid, untrained config1 policy
+    python bench/eval_throughput.py --checkpoint RUN_DIR    # a trained policy (early stop then applies)
+    python bench/eval_throughput.py --quick                 # CPU-sized grid
+
+Each demo runs twice: the first run includes compilation ("cold"), the second is timed ("warm"). With an
+untrained policy every trial falls within a second, so early stopping is switched off (--no-early-stop is the
+default for untrained policies) and the whole horizon of every trial is simulated: the worst case.
+Prints a table; not a test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--checkpoint", help="a checkpoint path (default: an untrained config1 policy)")
+    p.add_argument("--config", default="config1", help="configuration of the untrained policy")
+    p.add_argument("--demos", default="velocity,rotation,noisy", help="comma-separated (default: the Table-1 demos)")
+    p.add_argument("--quick", action="store_true")
+    p.add_argument("--trials", type=int, default=None)
+    p.add_argument("--max-batch", type=int, default=None)
+    p.add_argument("--early-stop", choices=("auto", "on", "off"), default="auto",
+                   help="auto: off for an untrained policy, on for a checkpoint")
+    p.add_argument("--segment-steps", type=int, default=100)
+    args = p.parse_args(argv)
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import jax
+    from mjx_biped.eval import policy as policy_lib, suite
+    pol = policy_lib.load(args.checkpoint) if args.checkpoint else policy_lib.untrained(args.config)
+    early = {"on": True, "off": False, "auto": bool(args.checkpoint)}[args.early_stop]
+    demos = tuple(d for d in args.demos.split(",") if d)
+    cfg = suite.EvalConfig(demos=demos, quick=args.quick, trials=args.trials, max_batch=args.max_batch,
+                           segment_steps=args.segment_steps, progress=False, early_stop=early)
+    ev = suite.Evaluator(cfg, log=lambda *a: None)
+    print(f"device: {jax.devices()[0].device_kind} ({jax.default_backend()}), policy: {pol.label}, "
+          f"early stop: {early}, segment: {args.segment_steps} steps")
+    t = time.perf_counter()
+    cold = ev.evaluate(pol)
+    t_cold = time.perf_counter() - t
+    t = time.perf_counter()
+    warm = ev.evaluate(pol)
+    t_warm = time.perf_counter() - t
+    print(f"{'demo':<10} {'trials':>7} {'batch':>6} {'steps':>6} {'sim steps':>9} {'cold s':>8} {'warm s':>8} "
+          f"{'rollouts/s':>11} {'env steps/s':>12}")
+    tot_trials = tot_steps = 0
+    for d in ev.demos:
+        g = warm["_meta"]["grid_sizes"][d.name]
+        w = warm["_meta"]["timings_s"][d.name]
+        c = cold["_meta"]["timings_s"][d.name]
+        env_steps = g["trials"] * g["simulated_steps"]
+        tot_trials += g["trials"]
+        tot_steps += env_steps
+        print(f"{d.name:<10} {g['trials']:>7} {g['batch']:>6} {g['steps']:>6} {g['simulated_steps']:>9} {c:>8.2f} "
+              f"{w:>8.2f} {g['trials'] / w:>11.1f} {env_steps / w:>12.0f}")
+    print(f"{'total':<10} {tot_trials:>7} {'':>6} {'':>6} {'':>9} {t_cold:>8.2f} {t_warm:>8.2f} "
+          f"{tot_trials / t_warm:>11.1f} {tot_steps / t_warm:>12.0f}")
+    print(f"grid size: {tot_trials} trials; wall time: {t_warm:.1f} s warm, {t_cold:.1f} s cold (compilation and "
+          f"environment construction included)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

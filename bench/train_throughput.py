@@ -1,0 +1,126 @@
+"""Training throughput beside the environment's own step rate, at the same num_envs, in one run.
+
+    python bench/train_throughput.py --config config1 --num-envs 8192 --total-steps 15000000   # GPU
+    python bench/train_throughput.py --env toy --num-envs 256 --total-steps 200000            # CPU, quick
+
+Prints, for the device it runs on:
+  env only  : the wrapped, vmapped environment stepped with uniform random actions in [-1, 1] inside one
+              jitted lax.scan of unroll_length steps (the same wrappers and per-update resets the trainer
+              uses, no policy, no learning): compile time and steps/s after compilation;
+  training  : train.py's trainer (rollout + GAE + SGD epochs, one jitted update) for --total-steps, no
+              checkpoints or files: wall time including compilation, time to the end of the first update,
+              and steps/s over the updates after the first;
+  and training steps/s as a fraction of env-only steps/s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+
+def env_only_rate(trainer_obj, num_envs: int, unroll_length: int, seconds: float, seed: int = 0):
+    import jax
+    import jax.numpy as jnp
+
+    from mjx_biped.ppo import rollout
+
+    env = trainer_obj.env
+    A = int(trainer_obj.raw_env.action_size)
+
+    def chunk(state, key):
+        k_reset, k_act = jax.random.split(key)
+        reset_state = env.reset(jax.random.split(k_reset, num_envs))
+
+        def body(st, k):
+            st = rollout.tree_where(st.done, reset_state, st)
+            st = rollout.set_progress(st, 0.5)
+            nst = env.step(st, jax.random.uniform(k, (num_envs, A), minval=-1.0, maxval=1.0))
+            return nst, jnp.sum(nst.reward)
+        state, r = jax.lax.scan(body, state, jax.random.split(k_act, unroll_length))
+        return state, jnp.sum(r)
+
+    chunk = jax.jit(chunk, donate_argnums=0)
+    key = jax.random.PRNGKey(seed)
+    t0 = time.perf_counter()
+    state = jax.jit(env.reset)(jax.random.split(key, num_envs))
+    state, r = chunk(state, jax.random.fold_in(key, 0))
+    jax.block_until_ready(r)
+    compile_s = time.perf_counter() - t0
+    n, t1 = 0, time.perf_counter()
+    while True:
+        state, r = chunk(state, jax.random.fold_in(key, n + 1))
+        n += 1
+        if n % 4 == 0:
+            jax.block_until_ready(r)
+            if time.perf_counter() - t1 > seconds:
+                break
+    jax.block_until_ready(r)
+    dt = time.perf_counter() - t1
+    return dict(compile_s=compile_s, steps_per_s=n * num_envs * unroll_length / dt, steps=n * num_envs * unroll_length)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--config", default="config1")
+    ap.add_argument("--env", default="biped")
+    ap.add_argument("--num-envs", type=int, default=8192)
+    ap.add_argument("--unroll-length", type=int, default=20)
+    ap.add_argument("--minibatch-size", type=int, default=5120)
+    ap.add_argument("--epochs", type=int, default=5)
+    ap.add_argument("--total-steps", type=int, default=15_000_000)
+    ap.add_argument("--env-seconds", type=float, default=10.0, help="how long to time env-only stepping")
+    ap.add_argument("--json", help="also write the numbers to this file")
+    args = ap.parse_args(argv)
+
+    import jax
+
+    from mjx_biped.ppo import configs, trainer
+
+    cfg = configs.make_config(args.config, env=args.env, checkpoint_every_updates=0, log_every_updates=10**9,
+                              ppo_overrides=dict(num_envs=args.num_envs, unroll_length=args.unroll_length,
+                                                 minibatch_size=args.minibatch_size, num_epochs=args.epochs,
+                                                 total_env_steps=args.total_steps))
+    configs.validate(cfg, len(jax.devices()))
+    dev = jax.devices()[0]
+    print(f"device: {dev.device_kind} x {len(jax.devices())} ({jax.default_backend()}), jax {jax.__version__}")
+    p = cfg.ppo
+    print(f"{cfg.name} on {cfg.env}: {p.num_envs} envs x {p.unroll_length} steps = {p.samples_per_update} "
+          f"samples/update, minibatch {p.minibatch_size}, {p.num_epochs} epochs, {p.num_updates} updates")
+
+    t0 = time.perf_counter()
+    _, _, hist = trainer.train(cfg, None, progress_line=False)
+    train_wall = time.perf_counter() - t0
+    first_update_wall = hist[0]["wall_s"]
+    rate_train = hist[-1]["steps_per_s"]
+    steps = p.num_updates * p.samples_per_update
+
+    tr_env = trainer.build(dataclasses.replace(cfg))
+    env_r = env_only_rate(tr_env, p.num_envs, p.unroll_length, args.env_seconds)
+
+    print()
+    print(f"{'':28s}{'env only':>16s}{'training':>16s}")
+    print(f"{'steps/s (after compile)':28s}{env_r['steps_per_s']:16,.0f}{rate_train:16,.0f}")
+    print(f"{'compile / first update s':28s}{env_r['compile_s']:16.1f}{first_update_wall:16.1f}")
+    print(f"{'training / env-only':28s}{'':16s}{rate_train / env_r['steps_per_s']:16.1%}")
+    print(f"training: {steps:,} steps in {train_wall:.1f} s wall including compilation "
+          f"(final episode reward {hist[-1]['episode/reward']:.1f})")
+    res = dict(device=dev.device_kind, num_devices=len(jax.devices()), config=cfg.name, env=cfg.env,
+               num_envs=p.num_envs, unroll_length=p.unroll_length, minibatch_size=p.minibatch_size,
+               epochs=p.num_epochs, total_steps=steps, train_wall_s=train_wall,
+               train_first_update_s=first_update_wall, train_steps_per_s=rate_train,
+               env_steps_per_s=env_r["steps_per_s"], env_compile_s=env_r["compile_s"],
+               ratio=rate_train / env_r["steps_per_s"])
+    if args.json:
+        Path(args.json).write_text(json.dumps(res, indent=2))
+    return res
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,184 @@
+#!/usr/bin/env python
+"""Evaluate trained policies on the paper's demos: Table 1, figures and videos.
+
+    python eval.py                                  # every checkpoint shipped in assets/checkpoints/
+    python eval.py --checkpoint runs/c1_s0 runs/c1_s1 --out results/eval
+    python eval.py --demos velocity,tracking --trials 2
+    python eval.py --quick --untrained config1      # CPU smoke run of the pipeline, untrained policy
+
+Writes under --out: table1.md, table1.csv, figures/*.png, videos/<policy>/*.mp4, <policy>/results.json and
+<demo>.npz (per-cell results), run_info.json (this command's exact config, package versions, device, commit).
+Demos: velocity, rotation, noisy, tracking, joints, videos (mjx_biped/eval/demos.py defines the grids;
+mjx_biped/eval/metrics.py the metrics). Rendering: MUJOCO_GL=egl on a GPU machine, osmesa on CPU (package
+libosmesa6); chosen automatically when MUJOCO_GL is unset.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+
+def parse_args(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
+    p.add_argument("--checkpoint", nargs="+", metavar="PATH",
+                   help="checkpoint(s): a train.py run directory, its checkpoints/ directory or one numbered step "
+                        "(default: every checkpoint under assets/checkpoints/)")
+    p.add_argument("--untrained", nargs="+", metavar="CONFIG",
+                   help="evaluate freshly initialised (untrained) policies of these configurations instead "
+                        "(a smoke test of the pipeline; labelled 'untrained' everywhere)")
+    p.add_argument("--demos", default=",".join(("velocity", "rotation", "noisy", "tracking", "joints", "videos")),
+                   help="comma-separated demos (default: all): velocity, rotation, noisy, tracking, joints, videos")
+    p.add_argument("--out", default="results/eval", help="output directory (default: results/eval)")
+    p.add_argument("--trials", type=int, default=None, help="trials per grid cell (default: each demo's own)")
+    p.add_argument("--quick", action="store_true", help="small grids and short episodes (minutes on a CPU)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the trials' reset draws (default 0)")
+    p.add_argument("--max-batch", type=int, default=None,
+                   help="split demos into chunks of at most this many trials (default: no split)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--video-size", default="640x480", help="video WIDTHxHEIGHT (even, <= 640x480)")
+    return p.parse_args(argv)
+
+
+def _set_gl():
+    if "MUJOCO_GL" not in os.environ:
+        import jax
+        gl = "egl" if jax.default_backend() == "gpu" else "osmesa"
+        os.environ["MUJOCO_GL"] = gl
+        os.environ.setdefault("PYOPENGL_PLATFORM", gl)
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    _set_gl()   # before anything imports mujoco (it reads MUJOCO_GL on import)
+    demos = tuple(d.strip() for d in args.demos.split(",") if d.strip())
+    from mjx_biped.eval import demos as demos_lib
+    bad = sorted(set(demos) - set(demos_lib.DEMOS))
+    if bad or not demos:
+        print(f"error: unknown or empty --demos {bad or args.demos!r}; known: {', '.join(demos_lib.DEMOS)}",
+              file=sys.stderr)
+        return 2
+    if args.trials is not None and args.trials < 1:
+        print("error: --trials must be >= 1", file=sys.stderr)
+        return 2
+    if args.max_batch is not None and args.max_batch < 1:
+        print("error: --max-batch must be >= 1", file=sys.stderr)
+        return 2
+    try:
+        vw, vh = (int(v) for v in args.video_size.lower().split("x"))
+    except ValueError:
+        print(f"error: --video-size {args.video_size!r} is not WIDTHxHEIGHT", file=sys.stderr)
+        return 2
+    if args.checkpoint and args.untrained:
+        print("error: give --checkpoint or --untrained, not both", file=sys.stderr)
+        return 2
+
+    from mjx_biped.eval import policy as policy_lib
+    if args.untrained:
+        sources = [("untrained", name) for name in args.untrained]
+    else:
+        paths = [Path(p) for p in args.checkpoint] if args.checkpoint else \
+            policy_lib.find_checkpoints(policy_lib.CHECKPOINTS_DIR)
+        if not paths:
+            print(f"error: no shipped checkpoint in {policy_lib.CHECKPOINTS_DIR}/ (no trained policy has been "
+                  f"shipped yet). Train one with train.py and pass its run directory with --checkpoint PATH, or "
+                  f"run `python eval.py --quick --untrained config1` for a smoke test of the pipeline.",
+                  file=sys.stderr)
+            return 1
+        sources = [("checkpoint", p) for p in paths]
+
+    from mjx_biped import provenance
+    from mjx_biped.eval import report, suite, video
+
+    policies = []
+    for kind, src in sources:
+        try:
+            pol = policy_lib.untrained(src) if kind == "untrained" else policy_lib.load(src)
+        except (FileNotFoundError, ValueError, KeyError) as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 1
+        policies.append(pol)
+    labels = _unique([p.label for p in policies])
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = suite.EvalConfig(demos=demos, quick=args.quick, trials=args.trials, seed=args.seed,
+                           max_batch=args.max_batch, progress=not args.no_progress)
+    provenance.write_run_info(out / "run_info.json", {
+        "eval": cfg.to_dict(), "policies": [{"label": l, "source": p.source, "group": p.group}
+                                            for l, p in zip(labels, policies)],
+        "out": str(out), "mujoco_gl": os.environ.get("MUJOCO_GL")}, seed=args.seed)
+    t0 = time.perf_counter()
+    ev = suite.Evaluator(cfg)
+    all_results = {}
+    for label, pol in zip(labels, policies):
+        print(f"== {label}: {pol.source}")
+        pol = _relabel(pol, label)
+        try:
+            all_results[label] = ev.evaluate(pol, out / suite.slug(label))
+        except ValueError as e:
+            print(f"error: {label}: {e}", file=sys.stderr)
+            return 1
+    md, csv_path = report.write_table1(all_results, out)
+    figs = report.write_figures(all_results, out / "figures")
+    print(f"wrote {md}, {csv_path}, {len(figs)} figures in {out / 'figures'}")
+    video_notes = _videos(all_results, policies, labels, out / "videos", (vh, vw), video)
+    print(md.read_text())
+    print(f"total {time.perf_counter() - t0:.1f} s")
+    provenance.write_run_info(out / "run_info.json", {
+        "eval": cfg.to_dict(), "policies": [{"label": l, "source": p.source, "group": p.group}
+                                            for l, p in zip(labels, policies)],
+        "out": str(out), "mujoco_gl": os.environ.get("MUJOCO_GL"), "videos": video_notes,
+        "timings_s": {l: r["_meta"]["timings_s"] for l, r in all_results.items()},
+        "total_s": time.perf_counter() - t0}, seed=args.seed)
+    return 0
+
+
+def _unique(labels):
+    seen, out = {}, []
+    for l in labels:
+        seen[l] = seen.get(l, 0) + 1
+        out.append(l if seen[l] == 1 else f"{l} #{seen[l]}")
+    return out
+
+
+def _relabel(pol, label):
+    import dataclasses
+    return dataclasses.replace(pol, label=label)
+
+
+def _videos(all_results, policies, labels, out_dir, size, video):
+    from mjx_biped.eval import demos as demos_lib
+    from mjx_biped.eval.suite import slug
+    notes = []
+    by_name = {d.name: d for d in demos_lib.make_demos(("videos",))}
+    for label, pol in zip(labels, policies):
+        res = all_results[label]
+        for dname in ("videos_plane", "videos_noisy"):
+            if dname not in res:
+                continue
+            a = res[dname]["arrays"]
+            for walk in demos_lib.video_walks(by_name[dname]):
+                i = walk["index"]
+                end = min(int(a["fall_step"][i]) + 50, a["qpos"].shape[1])   # 0.5 s after a fall
+                terrain = {k: walk[k] for k in ("ramp_deg", "plane", "resolution_m", "amplitude_m") if k in walk}
+                path = out_dir / slug(label) / f"{walk['name']}.mp4"
+                try:
+                    p, n = video.write_walk(path, a["qpos"][i, :end], torso_actuation=pol.torso_actuation,
+                                            height=size[0], width=size[1], **terrain)
+                    notes.append(f"{p} ({n} frames)")
+                    print(f"  video {p} ({n} frames)")
+                except Exception as e:  # rendering needs an OpenGL backend; say which one failed and go on
+                    msg = (f"video {path} NOT written: {type(e).__name__}: {e} (MUJOCO_GL="
+                           f"{os.environ.get('MUJOCO_GL')}; on CPU install libosmesa6 and use MUJOCO_GL=osmesa)")
+                    print("  WARNING: " + msg, file=sys.stderr)
+                    notes.append(msg)
+    return notes
+
+
+if __name__ == "__main__":
+    sys.exit(main())

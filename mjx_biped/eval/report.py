@@ -1,0 +1,380 @@
+"""Table 1 (markdown and CSV) and the paper's figures (PNG) from stored evaluation results.
+
+Table 1: one row per evaluated policy (our measurements), then, where several checkpoints of one
+configuration were evaluated, a "mean +- SD over n seeds" row per configuration, then the paper's published
+values in separate rows labelled "paper: ...". The columns are the paper's: velocity difference MSE
+(velocity demo), success on rotation, NP0, NP1 and range on NP0, NP1 (``mjx_biped.eval.metrics`` defines
+them). A value is blank when its demo was not run.
+
+Figures: ``velocity.png`` (realised vs commanded speed, y = x and the +-10 % band), ``rotation.png`` (success
+vs ramp angle), ``noisy_range_NP0.png`` / ``noisy_range_NP1.png`` (average maximum range vs amplitude; one
+panel per resolution beside the average), ``noisy_planes.png`` (the terrain profiles), ``tracking.png``
+(desired vs actual speed), ``joints.png`` (joint angles vs gait phase at 1.2 m/s against the gait data and
+the generator's reference; mean +- SD over seeds where a configuration has several checkpoints, otherwise
+over the cycles of the trials).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+import numpy as np
+
+from mjx_biped.eval import metrics as M
+
+COLUMNS = (  # (key, header, source demo, scalar name)
+    ("velocity_mse", "Velocity Difference MSE (lower better)", "velocity", "velocity_mse"),
+    ("success_rotation", "Success (Rotation)", "rotation", "success_rotation"),
+    ("success_np0", "Success (NP0)", "noisy", "success_NP0"),
+    ("success_np1", "Success (NP1)", "noisy", "success_NP1"),
+    ("range_np0", "Range (NP0) m", "noisy", "range_NP0"),
+    ("range_np1", "Range (NP1) m", "noisy", "range_NP1"),
+)
+
+# The paper's Table 1, as published (paper.tex, tab:full_performance_comparison). Never mixed with ours.
+PAPER_TABLE1 = {
+    "Configuration 1": (0.030900, 0.923, 0.654, 0.826, 8.057, 8.586),
+    "Configuration 2": (0.037228, 0.776, 0.416, 0.501, 7.779, 8.204),
+    "Configuration 3": (0.052145, 0.843, 0.455, 0.562, 6.226, 6.665),
+    "Configuration 1 (Decay alpha=0.25)": (0.003632, 0.853, 0.465, 0.584, 6.644, 7.002),
+    "Configuration 1 (Decay alpha=0.5)": (0.029028, 0.962, 0.471, 0.598, 6.297, 6.847),
+    "Configuration 1 (No RSI)": (0.060353, 0.839, 0.562, 0.531, 7.599, 6.409),
+    "CMA-ES SIMBICON": (0.154848, 0.401, 0.163, 0.163, 1.693, 1.693),
+    "PPO Baseline": (0.004076, 0.951, 0.465, 0.680, 7.349, 8.869),
+}
+# Our configuration names (mjx_biped.ppo.configs.CONFIGS) -> the paper's row.
+PAPER_ROW_OF = {"config1": "Configuration 1", "config2": "Configuration 2", "config3": "Configuration 3",
+                "decay025": "Configuration 1 (Decay alpha=0.25)", "decay05": "Configuration 1 (Decay alpha=0.5)",
+                "norsi": "Configuration 1 (No RSI)", "ppo_baseline": "PPO Baseline", "simbicon": "CMA-ES SIMBICON"}
+LOWER_IS_BETTER = {"velocity_mse"}
+
+
+def row_values(results: dict) -> dict:
+    """Table-1 values of one policy's results (NaN where the demo was not run)."""
+    out = {}
+    for key, _, demo, scalar in COLUMNS:
+        out[key] = float(results[demo]["scalars"].get(scalar, math.nan)) if demo in results else math.nan
+    return out
+
+
+def table_rows(all_results: dict) -> list[dict]:
+    """Rows: ours (one per policy), per-configuration mean +- SD where a group has >1 policy, the paper's."""
+    rows, groups = [], {}
+    for label, res in all_results.items():
+        meta = res.get("_meta", {})
+        vals = row_values(res)
+        cfg_name = meta.get("train_config", {}).get("name")
+        rows.append({"row": label, "kind": "ours", "configuration": meta.get("group", ""),
+                     "paper_row": PAPER_ROW_OF.get(cfg_name, ""), "n": 1, **vals, **{k + "_sd": math.nan
+                                                                                      for k in vals}})
+        groups.setdefault(meta.get("group", label), []).append((cfg_name, vals))
+    for g, members in groups.items():
+        if len(members) < 2:
+            continue
+        agg = {}
+        for key, *_ in COLUMNS:
+            v = np.array([m[1][key] for m in members], float)
+            agg[key] = float(np.nanmean(v)) if np.isfinite(v).any() else math.nan
+            agg[key + "_sd"] = float(np.nanstd(v, ddof=1)) if np.isfinite(v).sum() > 1 else math.nan
+        rows.append({"row": f"{g}: mean +- SD over {len(members)} seeds", "kind": "ours (mean over seeds)",
+                     "configuration": g, "paper_row": PAPER_ROW_OF.get(members[0][0], ""), "n": len(members),
+                     **agg})
+    for name, vals in PAPER_TABLE1.items():
+        rows.append({"row": f"paper: {name}", "kind": "paper (published)", "configuration": name,
+                     "paper_row": name, "n": "",
+                     **{c[0]: v for c, v in zip(COLUMNS, vals)}, **{c[0] + "_sd": math.nan for c in COLUMNS}})
+    return rows
+
+
+def compare_to_paper(row: dict) -> dict:
+    """For one of our rows: per column "better" / "worse" / "equal" than the paper's row, or "" if none."""
+    paper = PAPER_TABLE1.get(row.get("paper_row", ""))
+    out = {}
+    for (key, *_), p in zip(COLUMNS, paper or [math.nan] * len(COLUMNS)):
+        v = row.get(key, math.nan)
+        if paper is None or not math.isfinite(v):
+            out[key] = ""
+        elif v == p:
+            out[key] = "equal"
+        else:
+            out[key] = "better" if (v < p) == (key in LOWER_IS_BETTER) else "worse"
+    return out
+
+
+def _fmt(v, sd=math.nan, key=""):
+    if v == "" or v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return ""
+    digits = 6 if key == "velocity_mse" else 3
+    s = f"{v:.{digits}f}"
+    return s + (f" +- {sd:.{digits}f}" if isinstance(sd, float) and math.isfinite(sd) else "")
+
+
+def write_table1(all_results: dict, out_dir) -> tuple[Path, Path]:
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rows = table_rows(all_results)
+    csv_path = out_dir / "table1.csv"
+    fields = ["row", "kind", "configuration", "paper_row", "n"] + [c[0] for c in COLUMNS] + \
+        [c[0] + "_sd" for c in COLUMNS] + [c[0] + "_vs_paper" for c in COLUMNS]
+    with open(csv_path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=fields)
+        w.writeheader()
+        for r in rows:
+            cmp = compare_to_paper(r) if r["kind"] != "paper (published)" else {}
+            w.writerow({**{k: r.get(k, "") for k in fields if not k.endswith("_vs_paper")},
+                        **{c[0] + "_vs_paper": cmp.get(c[0], "") for c in COLUMNS}})
+    md = ["| Configuration | " + " | ".join(c[1] for c in COLUMNS) + " |",
+          "|---|" + "---:|" * len(COLUMNS)]
+    for r in rows:
+        cmp = compare_to_paper(r) if r["kind"] != "paper (published)" else {}
+        cells = []
+        for key, *_ in COLUMNS:
+            s = _fmt(r.get(key, math.nan), r.get(key + "_sd", math.nan), key)
+            mark = {"better": " (beats paper)", "worse": "", "equal": ""}.get(cmp.get(key, ""), "")
+            cells.append(s + mark)
+        label = r["row"] if r["kind"] != "paper (published)" else f"*{r['row']}*"
+        md.append(f"| {label} | " + " | ".join(cells) + " |")
+    md += ["", "Rows in *italics* are the paper's published values (paper.tex, Table 1), not measurements of "
+               "this project. \"(beats paper)\" marks our values better than the paper's row for the same "
+               "configuration. Metric definitions: `mjx_biped/eval/metrics.py`."]
+    md_path = out_dir / "table1.md"
+    md_path.write_text("\n".join(md) + "\n")
+    return md_path, csv_path
+
+
+# ------------------------------------------------------------------------------------------ figures
+def _plt():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _groups(all_results, demo):
+    """{group: [results of its policies having ``demo``]} in insertion order."""
+    g = {}
+    for label, res in all_results.items():
+        if demo in res:
+            g.setdefault(res["_meta"].get("group", label) if len(all_results) > 1 else label, []).append(res)
+    return g
+
+
+def _label(group, members):
+    return group if len(members) == 1 else f"{group} (mean +- SD, {len(members)} seeds)"
+
+
+def fig_velocity(all_results, path):
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.5, 5))
+    vmax = 0.0
+    for group, members in _groups(all_results, "velocity").items():
+        a = [m["velocity"]["arrays"] for m in members]
+        cmd = a[0]["speed_cmd_mps"]
+        vmax = max(vmax, float(cmd.max()))
+        if len(a) == 1:
+            mean, sd = a[0]["speed_realised_mps"], a[0]["speed_sd_mps"]
+        else:
+            stack = np.stack([x["speed_realised_mps"] for x in a])
+            mean, sd = np.nanmean(stack, 0), np.nanstd(stack, 0)
+        line, = ax.plot(cmd, mean, "o-", ms=3, label=_label(group, members))
+        ax.fill_between(cmd, mean - sd, mean + sd, color=line.get_color(), alpha=0.2)
+    xs = np.linspace(0, max(vmax, 0.1) * 1.05, 50)
+    ax.plot(xs, xs, "k--", lw=1, label="y = x")
+    ax.fill_between(xs, xs * (1 - M.SPEED_BAND), xs * (1 + M.SPEED_BAND), color="gray", alpha=0.15,
+                    label="+-10 %")
+    ax.set_xlabel("commanded speed (m/s)")
+    ax.set_ylabel("realised speed (m/s)")
+    ax.set_title("Velocity comparison (flat ground; fallen trials excluded)")
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def fig_rotation(all_results, path):
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.5, 4.5))
+    for group, members in _groups(all_results, "rotation").items():
+        a = [m["rotation"]["arrays"] for m in members]
+        stack = np.stack([x["success_vs_angle"] for x in a])
+        mean = stack.mean(0)
+        line, = ax.plot(a[0]["ramp_deg"], mean, "o-", ms=3, label=_label(group, members))
+        if len(a) > 1:
+            ax.fill_between(a[0]["ramp_deg"], mean - stack.std(0), mean + stack.std(0), color=line.get_color(),
+                            alpha=0.2)
+    ax.axvspan(-5, 5, color="green", alpha=0.07, label="training ramps (+-5 deg)")
+    ax.set_xlabel("ramp angle (deg, + = uphill)")
+    ax.set_ylabel("success rate (over speeds and trials)")
+    ax.set_ylim(-0.05, 1.05)
+    ax.set_title("Rotation demo")
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def fig_noisy_range(all_results, plane, path):
+    plt = _plt()
+    groups = _groups(all_results, "noisy")
+    if not groups:
+        return
+    first = next(iter(groups.values()))[0]["noisy"]["arrays"]
+    res = first["resolution_m"]
+    fig, axes = plt.subplots(1, len(res) + 1, figsize=(3.2 * (len(res) + 1), 3.6), sharey=True, squeeze=False)
+    axes = axes[0]
+    for group, members in groups.items():
+        a = [m["noisy"]["arrays"] for m in members]
+        amp_cm = 100 * a[0]["amplitude_m"]
+        avg = np.stack([x[f"range_vs_amplitude_{plane}"] for x in a])
+        line, = axes[0].plot(amp_cm, avg.mean(0), "o-", ms=3, label=_label(group, members))
+        if len(a) > 1:
+            axes[0].fill_between(amp_cm, avg.mean(0) - avg.std(0), avg.mean(0) + avg.std(0),
+                                 color=line.get_color(), alpha=0.2)
+        per = np.stack([x[f"range_vs_amplitude_resolution_{plane}"] for x in a])    # [S, gamma, amp]
+        for j in range(len(res)):
+            axes[j + 1].plot(amp_cm, per[:, j].mean(0), "o-", ms=2, color=line.get_color())
+    axes[0].set_title(f"{plane}: average over resolutions")
+    for j, g in enumerate(res):
+        axes[j + 1].set_title(f"gamma = {g:g} m")
+    for ax in axes:
+        ax.set_xlabel("noise amplitude (cm)")
+        ax.grid(alpha=0.3)
+        ax.set_ylim(0, M.RANGE_CAP_M * 1.05)
+    axes[0].set_ylabel(f"average max range (m, capped at {M.RANGE_CAP_M:g})")
+    axes[0].legend(fontsize=6)
+    fig.suptitle(f"Noisy plane {plane}: average maximum range before failure")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def fig_noisy_planes(path, amplitude_m=0.10):
+    from mjx_biped import terrain as T
+    plt = _plt()
+    fig, axes = plt.subplots(1, len(T.REALISATIONS), figsize=(11, 3.2), sharey=True)
+    for ax, (name, seed) in zip(np.atleast_1d(axes), T.REALISATIONS.items()):
+        for g in T.RESOLUTIONS_M:
+            ax.plot(T.GRID_X_M, 100 * T.noisy_plane_profile(seed, g, amplitude_m), lw=1, label=f"gamma {g:g} m")
+        ax.set_xlim(-1, 15)
+        ax.set_title(f"{name} (amplitude {100 * amplitude_m:g} cm)")
+        ax.set_xlabel("x (m)")
+        ax.grid(alpha=0.3)
+    np.atleast_1d(axes)[0].set_ylabel("height (cm)")
+    np.atleast_1d(axes)[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def fig_tracking(all_results, path):
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 4))
+    drew_cmd = False
+    for label, res in all_results.items():
+        if "tracking" not in res:
+            continue
+        a = res["tracking"]["arrays"]
+        t = a["time_s"]
+        if not drew_cmd:
+            ax.plot(t, a["speed_cmd_mps"][0], "k--", lw=1.2, label="desired")
+            drew_cmd = True
+        v = a["speed_actual_mps"].copy()
+        for i, f in enumerate(a["fall_step"]):
+            v[i, int(f):] = np.nan
+            if f < len(t):
+                ax.axvline(t[int(f)], color="r", lw=0.8, alpha=0.5)
+        ax.plot(t, np.nanmean(v, 0) if v.shape[0] > 1 else v[0], lw=1.2,
+                label=f"{label} (actual, 1 s moving average)")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("forward speed (m/s)")
+    ax.set_title("Velocity tracking (red lines: falls)")
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def gait_data_at(speed_mps=1.2, n_cycles=5):
+    """The gait data near ``speed_mps``: mean and SD ``[32, 6]`` over the ``n_cycles`` cycles of the shipped
+    corpus closest in speed, and their speeds; and the generator's reference cycle ``[32, 6]``."""
+    from mjx_biped.gait import cycles, normative
+    from mjx_biped.gait import reference as ref_lib
+    from mjx_biped import model as model_lib
+    corpus = cycles.GaitCorpus.load(normative.CORPUS_PATH)
+    order = np.argsort(np.abs(corpus.speed_mps - speed_mps))[:n_cycles]
+    data = corpus.cycles_rad[order]
+    gen = ref_lib.load_default()
+    ref, _ = ref_lib.cycle(gen, np.float32(speed_mps), np.full(2, model_lib.LEG_LENGTH_M, np.float32))
+    return data.mean(0), data.std(0), corpus.speed_mps[order], np.asarray(ref)
+
+
+def fig_joints(all_results, path):
+    from mjx_biped import model as model_lib
+    plt = _plt()
+    groups = _groups(all_results, "joints")
+    if not groups:
+        return
+    speed = float(next(iter(groups.values()))[0]["joints"]["arrays"]["speed_mps"][0])
+    try:
+        d_mean, d_sd, d_speeds, ref = gait_data_at(speed)
+    except (FileNotFoundError, ValueError):
+        d_mean = None
+    names = model_lib.JOINT_NAMES
+    fig, axes = plt.subplots(2, 4, figsize=(14, 6))
+    axes = axes.ravel()
+    ph32 = np.arange(32) / 32.0
+    for j in range(7):
+        ax = axes[j]
+        if d_mean is not None and j >= 1:
+            k = j - 1
+            ax.plot(ph32, np.degrees(d_mean[:, k]), "k-", lw=1.5, label="gait data (mean of 5 cycles)")
+            ax.fill_between(ph32, np.degrees(d_mean[:, k] - d_sd[:, k]), np.degrees(d_mean[:, k] + d_sd[:, k]),
+                            color="k", alpha=0.12)
+            ax.plot(ph32, np.degrees(ref[:, k]), "k:", lw=1.2, label="generator reference")
+        for group, members in groups.items():
+            a = [m["joints"]["arrays"] for m in members]
+            ph = a[0]["phase"]
+            if len(a) == 1:
+                mean, sd = a[0]["q_mean_rad"][:, j], a[0]["q_sd_rad"][:, j]
+            else:
+                stack = np.stack([x["q_mean_rad"][:, j] for x in a])
+                mean, sd = np.nanmean(stack, 0), np.nanstd(stack, 0)
+            line, = ax.plot(ph, np.degrees(mean), lw=1.2, label=_label(group, members))
+            ax.fill_between(ph, np.degrees(mean - sd), np.degrees(mean + sd), color=line.get_color(), alpha=0.2)
+        ax.set_title(names[j])
+        ax.set_xlabel("gait phase (cycles)")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("angle (deg, robot convention)")
+    handles, labels = axes[1].get_legend_handles_labels()
+    axes[7].axis("off")
+    axes[7].legend(handles, labels, fontsize=7, loc="center")
+    fig.suptitle(f"Joint trajectories at {speed:g} m/s (flat ground, after the warm-up); phase 0 = right foot "
+                 f"strike of the reference")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def write_figures(all_results: dict, out_dir) -> list[Path]:
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    made = []
+    have = lambda d: any(d in r for r in all_results.values())
+    jobs = [("velocity", "velocity.png", fig_velocity), ("rotation", "rotation.png", fig_rotation),
+            ("tracking", "tracking.png", fig_tracking), ("joints", "joints.png", fig_joints)]
+    for demo, name, fn in jobs:
+        if have(demo):
+            fn(all_results, out_dir / name)
+            made.append(out_dir / name)
+    if have("noisy"):
+        for plane in ("NP0", "NP1"):
+            fig_noisy_range(all_results, plane, out_dir / f"noisy_range_{plane}.png")
+            made.append(out_dir / f"noisy_range_{plane}.png")
+        fig_noisy_planes(out_dir / "noisy_planes.png")
+        made.append(out_dir / "noisy_planes.png")
+    return made

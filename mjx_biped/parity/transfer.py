@@ -1,0 +1,64 @@
+"""Policy transfer grid: one policy on flat ground and ramps, in MJX (the environment) and in PyBullet.
+
+For every (commanded speed, ramp angle, trial): an episode of ``episode_s`` from the environment's reset
+(RSI phase drawn from the trial's key, the same start state in both simulators); ``success`` = no
+termination within the episode; ``speed_error_mps`` = |mean forward speed - commanded speed|, the mean
+forward speed being the torso CoM's horizontal displacement over the time survived. A policy is any
+callable ``obs -> action`` (numpy), optionally with ``reset()`` called before each episode (recurrent
+policies). ``python -m mjx_biped.parity --transfer`` runs it with the scripted ``ReferencePD`` (which falls:
+every entry fails) until a trained policy loader exists.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mjx_biped.parity import envloop
+from mjx_biped.parity.bullet import BulletBiped
+
+
+def _episode_result(ep, v_cmd, dt, n_steps) -> dict:
+    k = ep.traj.qpos.shape[0]
+    x = ep.traj.qpos[:, 0]
+    survived_s = k * dt
+    mean_v = float((x[-1] - ep.traj.qpos[0, 0]) / survived_s) if k > 1 else 0.0
+    return {"success": ep.terminated_step is None and k == n_steps, "survived_s": survived_s,
+            "mean_speed_mps": mean_v, "speed_error_mps": abs(mean_v - v_cmd)}
+
+
+def transfer_grid(env, policy, speeds_mps, ramps_deg, trials: int = 1, episode_s: float = 10.0, seed: int = 0) -> list:
+    """Rows {speed_mps, ramp_deg, trial, sim, success, survived_s, mean_speed_mps, speed_error_mps}."""
+    import jax
+
+    reset, step = jax.jit(env.reset), jax.jit(env.step)
+    n = int(round(episode_s / env.config.ctrl_dt_s))
+    rows = []
+    for v in speeds_mps:
+        for ramp in ramps_deg:
+            for trial in range(trials):
+                st = reset(jax.random.PRNGKey(seed + trial), speed_mps=v, ramp_rad=float(np.deg2rad(ramp)))
+                for sim in ("mjx", "bullet"):
+                    if hasattr(policy, "reset"):
+                        policy.reset()
+                    if sim == "mjx":
+                        ep = envloop.run_mjx_episode(env, st, policy, n, step_fn=step)
+                    else:
+                        with BulletBiped(env.config.torso_actuation, ramp_rad=float(np.deg2rad(ramp))) as b:
+                            ep = envloop.run_twin_episode(env, b, st, policy, n, "bullet")
+                    rows.append({"speed_mps": float(v), "ramp_deg": float(ramp), "trial": trial, "sim": sim,
+                                 **_episode_result(ep, v, env.config.ctrl_dt_s, n)})
+    return rows
+
+
+def table(rows) -> str:
+    """Markdown: success rate and mean speed error per (speed, ramp) for each simulator."""
+    keys = sorted({(r["speed_mps"], r["ramp_deg"]) for r in rows})
+    out = ["| speed (m/s) | ramp (deg) | MJX success | MJX speed error (m/s) | PyBullet success | "
+           "PyBullet speed error (m/s) |", "|---|---|---|---|---|---|"]
+    for v, ramp in keys:
+        cells = []
+        for sim in ("mjx", "bullet"):
+            rs = [r for r in rows if (r["speed_mps"], r["ramp_deg"], r["sim"]) == (v, ramp, sim)]
+            cells += [f"{np.mean([r['success'] for r in rs]):.2f}", f"{np.mean([r['speed_error_mps'] for r in rs]):.3f}"]
+        out.append(f"| {v:.2f} | {ramp:+.1f} | " + " | ".join(cells) + " |")
+    return "\n".join(out)

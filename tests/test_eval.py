@@ -1,0 +1,318 @@
+"""Evaluation suite: metric definitions on hand-made trajectories, grid shapes, Table 1, a tiny grid end to end
+on CPU (an untrained policy restored through the checkpoint path), and the video writer.
+
+The end-to-end part shares one module-scoped evaluation: two environments (plane, noisy), one compiled
+rollout each, tiny grids, short horizons.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+os.environ.setdefault("MUJOCO_GL", "osmesa")          # offscreen rendering on CPU (package libosmesa6)
+os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
+
+import numpy as np
+import pytest
+
+from mjx_biped.eval import demos as D
+from mjx_biped.eval import metrics as M
+from mjx_biped.eval import report as R
+
+DT = 0.01
+
+
+# ----------------------------------------------------------------------------------- hand-made traces
+def walk(speed, T, x0=0.0):
+    return x0 + speed * DT * np.arange(T + 1)
+
+
+def term_at(T, fall=None):
+    t = np.zeros(T + 1)
+    if fall is not None:
+        t[fall:] = 1.0
+    return t
+
+
+def test_fall_step_and_survival():
+    T = 100
+    term = np.stack([term_at(T), term_at(T, 40), term_at(T, 1), term_at(T, 100)])
+    np.testing.assert_array_equal(M.fall_step(term), [101, 40, 1, 100])
+    np.testing.assert_array_equal(M.survived(term, 100), [True, False, False, False])
+    np.testing.assert_array_equal(M.survived(term, 99), [True, False, False, True])
+    # a flag at index 0 (the reset state) is not a fall
+    t0 = term_at(T)
+    t0[0] = 1.0
+    assert M.fall_step(t0[None])[0] == T + 1
+
+
+def test_mean_speed_excludes_warmup():
+    T = 500
+    # 0.2 m/s during a 1 s warm-up, then 1.5 m/s: the warm-up must not enter the mean
+    v = np.where(np.arange(T) < 100, 0.2, 1.5)
+    x = np.concatenate([[0.0], np.cumsum(v * DT)])[None]
+    assert M.mean_speed(x, DT, 100, T)[0] == pytest.approx(1.5)
+    assert M.mean_speed(x, DT, 0, T)[0] == pytest.approx((0.2 * 1 + 1.5 * 4) / 5)
+
+
+def test_velocity_cells_drop_fallen_trials_and_mse():
+    T = 300
+    cmd = np.array([0.5, 1.0, 2.0])
+    # cell 0: two trials at 0.5 and 0.7; cell 1: one trial at 0.9 and one that falls (moving at 3 m/s);
+    # cell 2: both fall -> no realised speed
+    x = np.stack([walk(0.5, T), walk(0.7, T), walk(0.9, T), walk(3.0, T), walk(2.0, T), walk(2.0, T)])
+    term = np.stack([term_at(T), term_at(T), term_at(T), term_at(T, 150), term_at(T, 10), term_at(T, 20)])
+    v = M.mean_speed(x, DT, 100, T)
+    ok = M.survived(term, T)
+    mean, sd, n = M.group_mean(v, ok, np.repeat(np.arange(3), 2), 3)
+    np.testing.assert_allclose(mean[:2], [0.6, 0.9])
+    assert math.isnan(mean[2]) and list(n) == [2, 1, 0]
+    assert sd[0] == pytest.approx(0.1)
+    mse, n_fell = M.velocity_mse(mean, cmd)
+    assert mse == pytest.approx((0.1 ** 2 + 0.1 ** 2) / 2)
+    assert n_fell == 1
+    np.testing.assert_array_equal(M.within_band(mean, cmd), [False, True, False])
+
+
+def test_range_is_capped_and_stops_at_the_fall():
+    T = 2000
+    x = np.stack([
+        walk(1.0, T),                  # 20 m in 20 s -> capped at 10
+        walk(1.0, T),                  # falls at 3 s (3 m); keeps sliding afterwards (ignored)
+        walk(-0.2, T),                 # walks backwards -> range 0
+        np.concatenate([walk(1.0, 500), 5.0 - 0.5 * DT * np.arange(1, T - 499)]),  # 5 m then back to 2.5
+    ])
+    term = np.stack([term_at(T), term_at(T, 300), term_at(T), term_at(T)])
+    np.testing.assert_allclose(M.max_range(x, term, T), [10.0, 3.0, 0.0, 5.0])
+    # the time limit also bounds the range
+    np.testing.assert_allclose(M.max_range(x, term, 400), [4.0, 3.0, 0.0, 4.0])
+
+
+def test_goal_success():
+    T = 2000
+    x = np.stack([walk(1.0, T), walk(1.0, T), walk(0.4, T), walk(0.8, T)])
+    # 1: reaches 10 m at 10 s; 2: falls at 9 s; 3: 8 m in 20 s (times out); 4: reaches 10 m at 12.5 s
+    term = np.stack([term_at(T), term_at(T, 900), term_at(T), term_at(T, 1300)])
+    np.testing.assert_array_equal(M.goal_success(x, term, T), [True, False, False, True])
+    np.testing.assert_array_equal(M.goal_success(x, term, 1200), [True, False, False, False])
+    np.testing.assert_array_equal(M.done_for_goal(x, term), [True, True, False, True])
+
+
+def test_rotation_success_needs_survival_and_forward_progress():
+    T = 500
+    x = np.stack([walk(1.0, T), walk(-0.1, T), walk(1.0, T)])
+    term = np.stack([term_at(T), term_at(T), term_at(T, 250)])
+    np.testing.assert_array_equal(M.rotation_success(x, term, T), [True, False, False])
+    # the authors' cell rule: at least 2 of 3 trials
+    s = np.array([True, True, False, True, False, False])
+    np.testing.assert_array_equal(M.cell_rule_success(s, np.repeat([0, 1], 3), 2), [True, False])
+
+
+def test_smoothed_speed_and_tracking_on_a_known_profile():
+    T = 1000
+    t = DT * np.arange(T + 1)
+    a = 0.2
+    x = (0.5 * a * t ** 2)[None]                       # speed a t exactly; a centred difference is exact
+    v = M.smoothed_speed(x, DT, 100)
+    np.testing.assert_allclose(v[0, 50:-50], a * t[50:-50], atol=1e-9)
+    assert np.isnan(v[0, :50]).all() and np.isnan(v[0, -50:]).all()
+    e = M.tracking_errors(x, term_at(T)[None], (a * t)[None], DT, 100, 200)
+    assert e["rmse_mps"][0] == pytest.approx(0.0, abs=1e-9) and not e["fell"][0]
+    # a lag of 0.5 s behind the same command: mean error -a * 0.5
+    e = M.tracking_errors(x, term_at(T)[None], (a * (t + 0.5))[None], DT, 100, 200)
+    assert e["mean_error_mps"][0] == pytest.approx(-0.1)
+    # after a fall nothing is compared
+    e = M.tracking_errors(x, term_at(T, 100)[None], (a * t)[None], DT, 100, 200)
+    assert e["n_steps_compared"][0] == 0 and e["fell"][0]
+
+
+def test_metric_input_errors():
+    with pytest.raises(ValueError, match="shape"):
+        M.fall_step(np.zeros(10))
+    with pytest.raises(ValueError, match="n_steps"):
+        M.survived(np.zeros((2, 11)), 11)
+    with pytest.raises(ValueError, match="warmup"):
+        M.mean_speed(np.zeros((2, 11)), DT, 10, 10)
+    with pytest.raises(ValueError, match="differ"):
+        M.velocity_mse(np.zeros(3), np.zeros(4))
+    with pytest.raises(ValueError, match="shape"):
+        M.rotation_success(np.zeros((2, 11)), np.zeros((2, 12)), 5)
+
+
+# ----------------------------------------------------------------------------------- grids
+def test_full_grids_have_the_paper_sizes():
+    g = {d.name: d for d in D.make_demos()}
+    assert g["velocity"].shape == (41, 5)
+    assert g["rotation"].shape == (31, 10, 3)
+    assert g["noisy"].shape == (2, 4, 20, 10, 3)
+    np.testing.assert_allclose(g["rotation"].axis("ramp_deg")[[0, 15, -1]], [-15, 0, 15])
+    np.testing.assert_allclose(g["noisy"].axis("amplitude_m")[[0, -1]], [0.01, 0.20])
+    assert g["noisy"].duration_s == 20.0 and g["noisy"].stop_on_goal
+    prof = np.asarray(g["tracking"].profile_mps)
+    assert prof.size == 21 and prof.max() == pytest.approx(2.0) and prof[0] == prof[-1]
+    assert D.make_demos(("velocity",), trials=2)[0].shape == (41, 2)
+
+
+def test_every_cell_gets_its_own_reset_parameters():
+    (d,) = D.make_demos(("noisy",))
+    p = d.reset_params(n_knots=1)
+    N = d.size
+    assert p["speed_profile_mps"].shape == (N, 1) and p["terrain_id"].shape == (N,)
+    combos = set(zip(p["terrain_id"].tolist(), np.round(p["terrain_amplitude_m"], 4).tolist(),
+                     np.round(p["speed_profile_mps"][:, 0], 4).tolist()))
+    assert len(combos) == N // d.shape[-1]                    # every (plane, gamma, amplitude, speed) once
+    assert set(p["terrain_id"].tolist()) == set(range(8))
+    (r,) = D.make_demos(("rotation",))
+    p = r.reset_params(n_knots=21)
+    assert p["speed_profile_mps"].shape == (r.size, 21)
+    assert np.all(p["speed_profile_mps"] == p["speed_profile_mps"][:, :1])   # constant commands
+    np.testing.assert_allclose(np.rad2deg(p["ramp_rad"]).reshape(r.shape)[:, 0, 0], r.axis("ramp_deg"), atol=1e-4)
+    (t,) = D.make_demos(("tracking",))
+    with pytest.raises(ValueError, match="knots"):
+        t.reset_params(n_knots=1)
+
+
+def test_bad_demo_requests():
+    with pytest.raises(ValueError, match="unknown demo"):
+        D.make_demos(("velocity", "sprint"))
+    with pytest.raises(ValueError, match="trials"):
+        D.make_demos(("velocity",), trials=0)
+    with pytest.raises(ValueError, match="ramp"):
+        D.Demo("x", "plane", (("ramp_deg", [20.0]), ("trial", [0])), duration_s=1.0, description="")
+    with pytest.raises(ValueError, match="trial"):
+        D.Demo("x", "plane", (("speed_mps", [1.0]),), duration_s=1.0, description="")
+
+
+# ----------------------------------------------------------------------------------- table 1
+def _fake_results(group, vel_mse, succ, cfg_name="config1"):
+    return {"velocity": {"scalars": {"velocity_mse": vel_mse}},
+            "rotation": {"scalars": {"success_rotation": succ}},
+            "_meta": {"group": group, "train_config": {"name": cfg_name}}}
+
+
+def test_table1_rows_paper_rows_and_comparison(tmp_path):
+    res = {"a": _fake_results("config1 [torso=world]", 0.01, 0.95),
+           "b": _fake_results("config1 [torso=world]", 0.03, 0.85)}
+    md, csv_path = R.write_table1(res, tmp_path)
+    text = md.read_text()
+    assert "| a |" in text and "mean +- SD over 2 seeds" in text
+    for name in R.PAPER_TABLE1:
+        assert f"*paper: {name}*" in text
+    rows = R.table_rows(res)
+    ours = [r for r in rows if r["kind"] == "ours"]
+    assert math.isnan(ours[0]["success_np0"])                # noisy demo not run -> blank
+    mean = [r for r in rows if r["kind"].startswith("ours (mean")][0]
+    assert mean["velocity_mse"] == pytest.approx(0.02) and mean["success_rotation_sd"] == pytest.approx(
+        np.std([0.95, 0.85], ddof=1))
+    cmp = R.compare_to_paper(ours[0])                        # paper config 1: 0.0309, 0.923
+    assert cmp["velocity_mse"] == "better" and cmp["success_rotation"] == "better" and cmp["range_np0"] == ""
+    assert R.compare_to_paper(ours[1])["success_rotation"] == "worse"
+    paper = [r for r in rows if r["kind"] == "paper (published)"]
+    assert paper[0]["row"] == "paper: Configuration 1" and paper[0]["velocity_mse"] == 0.0309
+    assert csv_path.read_text().count("paper (published)") == len(R.PAPER_TABLE1)
+
+
+# ----------------------------------------------------------------------------------- CLI errors
+def test_eval_cli_without_checkpoint_says_so(tmp_path, monkeypatch, capsys):
+    import eval as eval_cli
+    from mjx_biped.eval import policy as P
+    monkeypatch.setattr(P, "CHECKPOINTS_DIR", tmp_path / "none")
+    assert eval_cli.main(["--out", str(tmp_path / "out")]) == 1
+    assert "no shipped checkpoint" in capsys.readouterr().err
+    assert eval_cli.main(["--demos", "velocity,sprint"]) == 2
+    assert eval_cli.main(["--checkpoint", str(tmp_path / "missing"), "--out", str(tmp_path / "o")]) == 1
+    assert "does not exist" in capsys.readouterr().err
+
+
+# ----------------------------------------------------------------------------------- end to end
+TINY = dict(quick=True, trials=1, segment_steps=25, progress=False)
+
+
+@pytest.fixture(scope="module")
+def evaluated(tmp_path_factory):
+    """A tiny grid of every demo, for a policy restored from a checkpoint written here (untrained weights: no
+    trained checkpoint is needed or claimed)."""
+    import jax
+    from mjx_biped.eval import policy as P
+    from mjx_biped.eval import suite
+    from mjx_biped.ppo import checkpoint as ckpt_lib
+    root = tmp_path_factory.mktemp("eval")
+    src = P.untrained("config1", seed=3)
+    ckpt_lib.save(root / "run" / "checkpoints", 7, {"params": src.params, "normalizer": src.normalizer},
+                  src.config.to_dict())
+    pol = P.load(root / "run")
+    demos = tuple(d for d in D.DEMOS)
+    ev = suite.Evaluator(suite.EvalConfig(demos=demos, **TINY), log=lambda *a: None)
+    # shorten every demo so the CPU test stays small (the grids keep their quick shapes)
+    import dataclasses
+    ev.demos = [dataclasses.replace(d, duration_s=min(d.duration_s, 1.5), warmup_s=min(d.warmup_s, 0.5))
+                for d in ev.demos]
+    res = ev.evaluate(pol, root / "out")
+    return {"src": src, "pol": pol, "ev": ev, "res": res, "root": root, "jax": jax}
+
+
+def test_checkpoint_round_trip(evaluated):
+    import jax
+    src, pol = evaluated["src"], evaluated["pol"]
+    assert pol.step == 7 and pol.config.name == "config1"
+    for a, b in zip(jax.tree.leaves(src.params), jax.tree.leaves(pol.params)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_tiny_grid_every_cell_evaluated(evaluated):
+    res, ev = evaluated["res"], evaluated["ev"]
+    by = {d.name: d for d in ev.demos}
+    assert set(by) <= set(res)
+    v = res["velocity"]["arrays"]
+    assert v["trial_speed_mps"].shape == by["velocity"].shape and np.isfinite(v["trial_speed_mps"]).all()
+    r = res["rotation"]["arrays"]
+    assert r["trial_success"].shape == by["rotation"].shape
+    n = res["noisy"]["arrays"]
+    assert n["trial_range_m"].shape == by["noisy"].shape
+    assert np.all((n["trial_range_m"] >= 0) & (n["trial_range_m"] <= M.RANGE_CAP_M))
+    assert 0.0 <= res["rotation"]["scalars"]["success_rotation"] <= 1.0
+    for k in ("success_NP0", "success_NP1", "range_NP0", "range_NP1"):
+        assert math.isfinite(res["noisy"]["scalars"][k])
+    t = res["tracking"]["arrays"]
+    assert t["speed_cmd_mps"].shape[1] == by["tracking"].n_steps(DT) + 1
+    np.testing.assert_allclose(t["speed_cmd_mps"][0, 0], D.tracking_profile()[0], atol=1e-6)
+    assert res["videos_plane"]["arrays"]["qpos"].shape == (2, by["videos_plane"].n_steps(DT) + 1, 9)
+    # one batch size per environment: all plane demos shared one compilation
+    sizes = res["_meta"]["grid_sizes"]
+    assert len({sizes[d.name]["batch"] for d in ev.demos if d.terrain == "plane"}) == 1
+    # the table and figures build from these results
+    out = evaluated["root"] / "report"
+    R.write_table1({"tiny": res}, out)
+    figs = R.write_figures({"tiny": res}, out / "figures")
+    assert len(figs) == 7 and all(f.stat().st_size > 0 for f in figs)
+    from mjx_biped.eval import suite
+    back = suite.load_results(evaluated["root"] / "out")
+    np.testing.assert_array_equal(back["noisy"]["arrays"]["trial_range_m"], n["trial_range_m"])
+
+
+def test_commands_reach_each_trial(evaluated):
+    """The trace of the commanded speed equals each trial's grid value (cells map to environments)."""
+    from mjx_biped.eval.rollout import Rollout
+    ev, pol = evaluated["ev"], evaluated["pol"]
+    (d,) = [x for x in ev.demos if x.name == "velocity"]
+    ro = next(v for k, v in ev._rollouts.items() if "\"terrain\": \"plane\"" in k[0])
+    batch = evaluated["res"]["_meta"]["grid_sizes"]["velocity"]["batch"]
+    tr = ro.run(d, pol, batch=batch)
+    np.testing.assert_allclose(tr["speed_cmd_mps"][:, 0], d.cell_values()["speed_mps"], atol=1e-6)
+    assert isinstance(ro, Rollout)
+
+
+def test_video_frames_have_the_requested_size(evaluated, tmp_path):
+    import imageio.v2 as imageio
+    from mjx_biped.eval import video
+    qpos = evaluated["res"]["videos_noisy"]["arrays"]["qpos"][0]
+    path, n = video.write_walk(tmp_path / "walk.mp4", qpos[:40], plane="NP0", resolution_m=0.5,
+                               amplitude_m=0.05, height=48, width=64, frame_every=4)
+    assert n == 10
+    frames = [f for f in imageio.get_reader(path)]
+    assert len(frames) == n and frames[0].shape == (48, 64, 3)
+    frame = next(video.render_frames(video.terrain_model(ramp_deg=5.0), qpos[:1], height=48, width=64))
+    assert frame.shape == (48, 64, 3) and frame.dtype == np.uint8 and frame.std() > 0
+    with pytest.raises(ValueError, match="even"):
+        next(video.render_frames(video.terrain_model(), qpos[:1], height=47, width=64))
