@@ -33,6 +33,10 @@ def main(argv=None) -> int:
     p.add_argument("--early-stop", choices=("auto", "on", "off"), default="auto",
                    help="auto: off for an untrained policy, on for a checkpoint")
     p.add_argument("--segment-steps", type=int, default=100)
+    p.add_argument("--duration-s", type=float, default=None,
+                   help="override every demo's duration (per-step cost measurements only: not the real grid)")
+    p.add_argument("--no-share-batch", action="store_true",
+                   help="run each demo at its own batch size (one compilation per demo, no padding)")
     args = p.parse_args(argv)
     os.environ.setdefault("MUJOCO_GL", "egl")
     import jax
@@ -41,8 +45,14 @@ def main(argv=None) -> int:
     early = {"on": True, "off": False, "auto": bool(args.checkpoint)}[args.early_stop]
     demos = tuple(d for d in args.demos.split(",") if d)
     cfg = suite.EvalConfig(demos=demos, quick=args.quick, trials=args.trials, max_batch=args.max_batch,
-                           segment_steps=args.segment_steps, progress=False, early_stop=early)
+                           segment_steps=args.segment_steps, progress=False, early_stop=early,
+                           share_batch=not args.no_share_batch)
     ev = suite.Evaluator(cfg, log=lambda *a: None)
+    if args.duration_s is not None:
+        import dataclasses
+        ev.demos = [dataclasses.replace(d, duration_s=args.duration_s, warmup_s=min(d.warmup_s, args.duration_s / 2))
+                    for d in ev.demos]
+        print(f"NOTE: every demo shortened to {args.duration_s} s (per-step cost measurement, not the real grid)")
     print(f"device: {jax.devices()[0].device_kind} ({jax.default_backend()}), policy: {pol.label}, "
           f"early stop: {early}, segment: {args.segment_steps} steps")
     t = time.perf_counter()

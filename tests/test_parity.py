@@ -85,7 +85,7 @@ def test_mass_matrix_and_bias_forces(pair):
     for q, v in _random_states(m, 20, seed=1):
         d.qpos[:], d.qvel[:] = q, v
         mujoco.mj_forward(m, d)
-        mujoco.mj_fullM(m, M, d.qM) if hasattr(d, "qM") else mujoco.mj_fullM(m, d, M)
+        mujoco.mj_fullM(m, d, M)
         Mb, bias_b = b.mass_matrix(q), b.bias_forces(q, v)
         assert np.abs(Mb - M).max() <= 1e-6 * np.abs(M).max()
         assert np.abs(bias_b - d.qfrc_bias).max() <= 1e-6 * np.abs(d.qfrc_bias).max()
@@ -128,7 +128,8 @@ def test_standing_under_pd_hold(stand):
         assert tr.foot_force_n[-1].sum() == pytest.approx(9.81 * model_lib.TOTAL_MASS_KG, rel=0.02)
     # Landing: MuJoCo's soft contacts let the torso sink ~4.5 mm below Bullet for ~0.1 s (measured 4.5 mm).
     assert div["height_m"].max() < 6e-3
-    # Settled: the height gap is MuJoCo's static penetration under 90 kg (measured 0.35 mm; Bullet 0.01 mm).
+    # Settled: the height gap is MuJoCo's static penetration under 90 kg (measured 0.31 mm "world",
+    # 0.33 mm "none"; Bullet sinks 0.01 mm).
     final_gap = a.qpos[-1, model_lib.ROOT_Z] - b.qpos[-1, model_lib.ROOT_Z]
     assert -1e-3 < final_gap < 0.0
     # Pitch / forward position: the soft landing excites the robot's slow sway mode (period ~3 s, lightly
@@ -141,7 +142,7 @@ def test_standing_under_pd_hold(stand):
     assert ct["events_ref"] == ct["events_other"] == 2 and ct["max_abs_offset_s"] <= 2e-3
 
 
-def test_falling_over(request):
+def test_falling_over():
     s = scenarios.fall_forward("none")
     n = int(round(s.duration_s / s.mj_model.opt.timestep))
     a = compare.run_closed_loop(MujocoBiped(s.torso_actuation, mj_model=s.mj_model), s.qpos0, s.qvel0, s.controller, n, "mujoco")
@@ -150,7 +151,7 @@ def test_falling_over(request):
     k = termination_index([a, b])
     ends = [termination_index([t]) for t in (a, b)]
     # The robot tips over its toes and reaches the termination (height 0.8 m or |pitch| 0.98 rad) in both,
-    # measured 0.863 s (MuJoCo) vs 0.87 s (Bullet); 20 ms allowed.
+    # measured 0.863 s (MuJoCo) vs 0.871 s (Bullet); 20 ms allowed.
     assert all(e < n for e in ends) and abs(ends[0] - ends[1]) * s.mj_model.opt.timestep < 0.02
     div = compare.divergence(s.mj_model, truncate(a, k), truncate(b, k))
     # Until then: torso height within 2 cm, pitch within 0.03 rad, x within 1 cm, legs within 0.03 rad
@@ -218,3 +219,15 @@ def test_ramp_ground_matches_the_tilted_floor(ramp_deg):
         t_touch = tr.time_s[np.flatnonzero(tr.foot_force_n.sum(1) > 0.0)[0]]
         assert abs(t_touch - t_expected) <= 2e-3, (tr.sim, t_touch, t_expected)
     assert m.geom_quat[model_lib.ModelIndex.of(m).floor_geom].tolist() == [1.0, 0.0, 0.0, 0.0]  # caller's model untouched
+
+
+@pytest.mark.skipif(not __import__("os").environ.get("MJX_BIPED_PARITY_MJX"),
+                    reason="MJX compiles mjx.step for ~100 s on 2 CPU cores; set MJX_BIPED_PARITY_MJX=1")
+def test_mjx_matches_mujoco_c_without_contact():
+    """MJX (float32) vs MuJoCo C on the free swing: float32 round-off only (measured 1.1e-6 rad)."""
+    from mjx_biped.parity.mujoco_twin import mjx_rollout
+    s = scenarios.swing_free("world")
+    a = compare.run_open_loop(MujocoBiped("world", mj_model=s.mj_model), s.qpos0, s.qvel0, s.torques_nm, "mujoco")
+    q, v, f = mjx_rollout(s.mj_model, s.qpos0, s.qvel0, s.torques_nm)
+    mjx_tr = compare.Trajectory("mjx", a.time_s, q, v, f, s.torques_nm)
+    assert compare.divergence(s.mj_model, a, mjx_tr)["joints_max_rad"].max() < 1e-4

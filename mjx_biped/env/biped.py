@@ -217,7 +217,9 @@ class BipedEnv(Env):
         ground = self.ground_height(info, d0.geom_xpos[self._sphere_geoms, 0])
         z_root = cfg.spawn_clearance_m - jnp.min(z_low - ground)
         qpos = qpos.at[model_lib.ROOT_Z].set(z_root)
-        qvel = jnp.concatenate([jnp.zeros(2), qd7]).astype(jnp.float32)
+        vx = v_cmd * jnp.cos(info["ramp_rad"]) if cfg.rsi_root_velocity == "command" else jnp.zeros(())
+        vz = v_cmd * jnp.sin(info["ramp_rad"]) if cfg.rsi_root_velocity == "command" else jnp.zeros(())
+        qvel = jnp.concatenate([jnp.stack([vx, vz]), qd7]).astype(jnp.float32)
         data = mjx.kinematics(m, mjx.make_data(m).replace(qpos=qpos, qvel=qvel))
 
         nu = self.action_size

@@ -78,6 +78,7 @@ class EnvConfig:
     noisy_amplitude_m: float = 0.05
     rsi: bool = True                         # Reference State Initialisation; False: phase 0 every episode
     rsi_window_s: Optional[float] = None     # 0: whole cycle; > 0: start time ~ U(0, window) (preset)
+    rsi_root_velocity: str = "zero"          # torso velocity at reset: "zero" (authors) | "command" (v_cmd forward)
     spawn_clearance_m: float = 0.02          # lowest foot point above the ground at reset
     leg_lengths_m: tuple = (model_lib.LEG_LENGTH_M, model_lib.LEG_LENGTH_M)  # generator input (right, left)
     command_knots: int = 1                   # >1: the commanded speed is a per-episode profile of knots ...
@@ -157,6 +158,8 @@ class EnvConfig:
             fail("noisy_amplitude_m", self.noisy_amplitude_m, f"an amplitude in [{lo}, {hi}] m")
         if self.rsi_window_s < 0:
             fail("rsi_window_s", self.rsi_window_s, "0 (whole cycle) or a window > 0 s")
+        if self.rsi_root_velocity not in ("zero", "command"):
+            fail("rsi_root_velocity", self.rsi_root_velocity, "'zero' or 'command'")
         if not self.spawn_clearance_m >= 0:
             fail("spawn_clearance_m", self.spawn_clearance_m, ">= 0 m")
         if len(self.leg_lengths_m) != 2 or any(not l > 0 for l in self.leg_lengths_m):

@@ -34,6 +34,7 @@ class EvalConfig:
     segment_steps: int = SEGMENT_STEPS
     progress: bool = True
     early_stop: bool = True               # stop a demo once every trial is finished (benchmarks: False)
+    share_batch: bool = True              # pad the demos of one environment to one batch size (one compilation)
 
     def to_dict(self):
         return dataclasses.asdict(self)
@@ -104,7 +105,8 @@ class Evaluator:
             env_key, env = envs[d.terrain]
             ro = self.rollout(env_key, env, policy)
             bar = _bar(f"{policy.label[:28]} | {d.name}", cfg.progress)
-            traces = ro.run(d, policy, seed=cfg.seed, batch=batch_for[d.terrain], max_batch=cfg.max_batch,
+            batch = batch_for[d.terrain] if cfg.share_batch else None
+            traces = ro.run(d, policy, seed=cfg.seed, batch=batch, max_batch=cfg.max_batch,
                             progress=bar, early_stop=cfg.early_stop)
             if bar is not None:
                 bar.close()

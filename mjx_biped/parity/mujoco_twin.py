@@ -30,7 +30,15 @@ class MujocoBiped:
         if ramp_rad:                      # a private copy: the caller's model keeps its flat floor
             m = copy.deepcopy(m)
             from mjx_biped import terrain
-            m.geom_quat[_geom_id(m, model_lib.FLOOR_GEOM)] = np.asarray(terrain.floor_quat(ramp_rad))
+            floor = _geom_id(m, model_lib.FLOOR_GEOM)
+            m.geom_quat[floor] = np.asarray(terrain.floor_quat(ramp_rad))
+            # Two compile-time caches of MuJoCo C that a runtime geom_quat change bypasses (MJX has neither):
+            #  * geom_sameframe = 1 (the flat floor is "in its body's frame"): kinematics skips geom_quat, the
+            #    floor stays flat;
+            #  * the world body's bounding volume (midphase) is the flat plane's: contacts with the tilted
+            #    floor are culled until a sphere crosses z = 0 (measured: first contact 4 mm deep).
+            m.geom_sameframe[floor] = 0
+            m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_MIDPHASE)
         self.mj_model = m
         self.torso_actuation = torso_actuation
         self.data = mujoco.MjData(m)
