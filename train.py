@@ -37,6 +37,8 @@ def parse_args(argv=None):
     ap.add_argument("--total-steps", type=int, help="total environment steps (the paper: 15 000 000)")
     ap.add_argument("--episode-length", type=int, help="control steps before truncation (default: the env's)")
     ap.add_argument("--seed", type=int)
+    ap.add_argument("--init-std", type=float, help="initial action std (default 1.0, SB3's log_std_init 0)")
+    ap.add_argument("--action-distribution", help="clipped_normal (default, SB3's) or tanh_normal (brax's)")
     ap.add_argument("--env-override", action="append", default=[], metavar="FIELD=VALUE",
                     help="set an environment-config field (VALUE parsed as JSON, else a string); repeatable")
     ap.add_argument("--run-dir", help="default: runs/<config>-<preset>-<UTC time>")
@@ -62,7 +64,6 @@ def _parse_override(item: str):
 def build_config(args, backend: str):
     """TrainConfig from the flags (pure Python). Raises ConfigError / ValueError on bad input."""
     from mjx_biped.ppo import configs
-    from mjx_biped.ppo.trainer import check_env_overrides
 
     preset = args.preset or "auto"
     if preset == "auto":
@@ -73,9 +74,11 @@ def build_config(args, backend: str):
            if v is not None}
     run = {k: v for k, v in dict(seed=args.seed, checkpoint_every_updates=args.checkpoint_every,
                                  log_every_updates=args.log_every).items() if v is not None}
+    net = {k: v for k, v in dict(init_std=args.init_std, action_distribution=args.action_distribution).items()
+           if v is not None}
     env_over = dict(_parse_override(x) for x in args.env_override)
     cfg = configs.make_config(args.config or "config1", preset=preset, env=args.env or "biped",
-                              env_overrides=env_over, ppo_overrides=ppo, **run)
+                              env_overrides=env_over, ppo_overrides=ppo, network_overrides=net, **run)
     return cfg, preset
 
 
@@ -99,7 +102,8 @@ def main(argv=None) -> int:
         if args.resume:
             given = [f"--{k.replace('_', '-')}" for k in ("config", "preset", "env", "num_envs", "unroll_length",
                                                           "minibatch_size", "epochs", "total_steps", "seed",
-                                                          "episode_length", "run_dir", "checkpoint_every")
+                                                          "episode_length", "run_dir", "checkpoint_every", "init_std",
+                                                          "action_distribution")
                      if getattr(args, k) is not None] + (["--env-override"] if args.env_override else [])
             if given:
                 raise configs.ConfigError(f"--resume continues the saved config; these flags cannot change it: "

@@ -21,7 +21,7 @@
     <geom contype="0" conaffinity="0" friction="0.08 0.005 0.0001" rgba="0.6 0.6 0.7 1"/>
     <joint armature="0" damping="0" limited="true"/>
     <default class="contact">
-      <geom type="sphere" size="0.01" contype="2" conaffinity="1" condim="3" friction="0.65 0.005 0.0001"
+      <geom type="sphere" size="0.01" contype="2" conaffinity="1" condim="3" friction="0.65 0.005 0.0001" solref="0.01 1"
             rgba="0.9 0.3 0.2 1"/>
     </default>
     <motor ctrllimited="true" gear="1"/>

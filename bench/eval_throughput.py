@@ -6,8 +6,9 @@
     python bench/eval_throughput.py --quick                 # CPU-sized grid
 
 Each demo runs twice: the first run includes compilation ("cold"), the second is timed ("warm"). With an
-untrained policy every trial falls within a second, so early stopping is switched off (--no-early-stop is the
-default for untrained policies) and the whole horizon of every trial is simulated: the worst case.
+untrained policy every trial falls within a second, so early stopping (a fallen trial frees its slot) is
+switched off by default for untrained policies (--early-stop auto) and the whole horizon of every trial is
+simulated: the worst case, what a policy that never falls and never reaches the goal would cost.
 Prints a table; not a test.
 """
 
@@ -61,20 +62,22 @@ def main(argv=None) -> int:
     t = time.perf_counter()
     warm = ev.evaluate(pol)
     t_warm = time.perf_counter() - t
-    print(f"{'demo':<10} {'trials':>7} {'batch':>6} {'steps':>6} {'sim steps':>9} {'cold s':>8} {'warm s':>8} "
-          f"{'rollouts/s':>11} {'env steps/s':>12}")
-    tot_trials = tot_steps = 0
+    print(f"{'demo':<10} {'trials':>7} {'batch':>6} {'steps':>6} {'segments':>8} {'cold s':>8} {'warm s':>8} "
+          f"{'rollouts/s':>11} {'env steps/s':>12} {'trial steps/s':>13}")
+    tot_trials = tot_steps = tot_useful = 0
     for d in ev.demos:
         g = warm["_meta"]["grid_sizes"][d.name]
         w = warm["_meta"]["timings_s"][d.name]
         c = cold["_meta"]["timings_s"][d.name]
-        env_steps = g["trials"] * g["simulated_steps"]
         tot_trials += g["trials"]
-        tot_steps += env_steps
-        print(f"{d.name:<10} {g['trials']:>7} {g['batch']:>6} {g['steps']:>6} {g['simulated_steps']:>9} {c:>8.2f} "
-              f"{w:>8.2f} {g['trials'] / w:>11.1f} {env_steps / w:>12.0f}")
-    print(f"{'total':<10} {tot_trials:>7} {'':>6} {'':>6} {'':>9} {t_cold:>8.2f} {t_warm:>8.2f} "
-          f"{tot_trials / t_warm:>11.1f} {tot_steps / t_warm:>12.0f}")
+        tot_steps += g["env_steps"]
+        tot_useful += g["trial_steps"]
+        print(f"{d.name:<10} {g['trials']:>7} {g['batch']:>6} {g['steps']:>6} {g['segments']:>8} {c:>8.2f} "
+              f"{w:>8.2f} {g['trials'] / w:>11.1f} {g['env_steps'] / w:>12.0f} {g['trial_steps'] / w:>13.0f}")
+    print(f"{'total':<10} {tot_trials:>7} {'':>6} {'':>6} {'':>8} {t_cold:>8.2f} {t_warm:>8.2f} "
+          f"{tot_trials / t_warm:>11.1f} {tot_steps / t_warm:>12.0f} {tot_useful / t_warm:>13.0f}")
+    print("env steps = control steps simulated by all slots (10 physics steps each); trial steps = those that "
+          "went into a trial's trace")
     print(f"grid size: {tot_trials} trials; wall time: {t_warm:.1f} s warm, {t_cold:.1f} s cold (compilation and "
           f"environment construction included)")
     return 0

@@ -97,6 +97,9 @@ def test_goal_success():
     np.testing.assert_array_equal(M.goal_success(x, term, T), [True, False, False, True])
     np.testing.assert_array_equal(M.goal_success(x, term, 1200), [True, False, False, False])
     np.testing.assert_array_equal(M.done_for_goal(x, term), [True, True, False, True])
+    # the early-stop test on a segment (start position prepended) sees the goal and the fall
+    assert M.done_for_goal(np.array([[3.0, 8.0, 13.5]]), np.zeros((1, 3)))[0]
+    assert not M.done_for_goal(np.array([[3.0, 8.0, 12.5]]), np.zeros((1, 3)))[0]
 
 
 def test_rotation_success_needs_survival_and_forward_progress():
@@ -226,7 +229,8 @@ def test_eval_cli_without_checkpoint_says_so(tmp_path, monkeypatch, capsys):
 
 
 # ----------------------------------------------------------------------------------- end to end
-TINY = dict(quick=True, trials=1, segment_steps=25, progress=False)
+# max_batch=2: every demo runs through 2 slots, so finished trials hand their slot to pending ones (refills)
+TINY = dict(quick=True, trials=1, segment_steps=25, progress=False, max_batch=2)
 
 
 @pytest.fixture(scope="module")
@@ -239,8 +243,10 @@ def evaluated(tmp_path_factory):
     from mjx_biped.ppo import checkpoint as ckpt_lib
     root = tmp_path_factory.mktemp("eval")
     src = P.untrained("config1", seed=3)
-    ckpt_lib.save(root / "run" / "checkpoints", 7, {"params": src.params, "normalizer": src.normalizer},
-                  src.config.to_dict())
+    meta = {"train_config": src.config.to_dict(), "observation_size": src.nets.observation_size,
+            "action_size": src.nets.action_size}          # what mjx_biped.ppo.trainer.checkpoint_meta writes
+    ckpt_lib.save(root / "run" / "checkpoints", 7, {"params": src.params, "normalizer": {
+        "mean": src.normalizer.mean, "std": src.normalizer.std}}, meta)
     pol = P.load(root / "run")
     demos = tuple(d for d in D.DEMOS)
     ev = suite.Evaluator(suite.EvalConfig(demos=demos, **TINY), log=lambda *a: None)
@@ -291,16 +297,23 @@ def test_tiny_grid_every_cell_evaluated(evaluated):
     np.testing.assert_array_equal(back["noisy"]["arrays"]["trial_range_m"], n["trial_range_m"])
 
 
-def test_commands_reach_each_trial(evaluated):
-    """The trace of the commanded speed equals each trial's grid value (cells map to environments)."""
-    from mjx_biped.eval.rollout import Rollout
+def test_commands_reach_each_trial_and_slots_do_not_matter(evaluated):
+    """Through 2 refilled slots, the commanded-speed trace of every trial equals its grid value, and running
+    every trial to the end (no early stop: another slot assignment) gives the same traces up to each fall."""
     ev, pol = evaluated["ev"], evaluated["pol"]
     (d,) = [x for x in ev.demos if x.name == "velocity"]
     ro = next(v for k, v in ev._rollouts.items() if "\"terrain\": \"plane\"" in k[0])
-    batch = evaluated["res"]["_meta"]["grid_sizes"]["velocity"]["batch"]
-    tr = ro.run(d, pol, batch=batch)
-    np.testing.assert_allclose(tr["speed_cmd_mps"][:, 0], d.cell_values()["speed_mps"], atol=1e-6)
-    assert isinstance(ro, Rollout)
+    a = ro.run(d, pol, batch=2, early_stop=True)
+    b = ro.run(d, pol, batch=2, early_stop=False)
+    assert a["batch"] == 2 and d.size > 2
+    np.testing.assert_allclose(a["speed_cmd_mps"][:, 0], d.cell_values()["speed_mps"], atol=1e-6)
+    np.testing.assert_allclose(a["speed_cmd_mps"][:, -1], d.cell_values()["speed_mps"], atol=1e-6)
+    fall = M.fall_step(a["terminated"])
+    np.testing.assert_array_equal(fall, M.fall_step(b["terminated"]))
+    for i, f in enumerate(fall):
+        np.testing.assert_allclose(a["x_m"][i, :min(f, d.n_steps(DT)) + 1], b["x_m"][i, :min(f, d.n_steps(DT)) + 1],
+                                   atol=1e-6)
+    assert a["env_steps"] <= b["env_steps"] and b["trial_steps"] == d.size * d.n_steps(DT)
 
 
 def test_video_frames_have_the_requested_size(evaluated, tmp_path):

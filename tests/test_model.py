@@ -170,11 +170,15 @@ def test_mjx_matches_mujoco_c(mjx_rollout, ramp_deg):
         mujoco.mj_step(mc, dc)
         qc[i] = dc.qpos
     assert dc.ncon >= 2  # the feet did land: the comparison includes contact dynamics
-    # MJX: the flat model with the floor tilted through geom_quat, as the environment does it
-    mx = mjx.put_model(M.load_model("world"), impl="jax")
-    floor = M.ModelIndex.of(mc).floor_geom
-    mx = mx.replace(geom_quat=mx.geom_quat.at[floor].set(T.floor_quat(jnp.float32(ramp))))
-    qm = np.asarray(mjx_rollout(mx, jnp.asarray(qpos0, jnp.float32), jnp.asarray(u, jnp.float32)))
+    # MJX: the flat model with the floor tilted through geom_quat, as the environment does it. In float64, as
+    # MuJoCo C: in float32 the rounding differences grow through contact events to about 2e-3 in some 0.5 s
+    # runs (1e-5 in others), which says nothing about the implementation.
+    with jax.enable_x64(True):
+        mx = mjx.put_model(M.load_model("world"), impl="jax")
+        floor = M.ModelIndex.of(mc).floor_geom
+        mx = mx.replace(geom_quat=mx.geom_quat.at[floor].set(T.floor_quat(jnp.float64(ramp))))
+        qm = np.asarray(mjx_rollout(mx, jnp.asarray(qpos0, jnp.float64), jnp.asarray(u, jnp.float64)))
+    assert qm.dtype == np.float64
     err = np.abs(qm - qc).max()
     print(f"MJX vs C, {ramp_deg} deg ramp: max |dqpos| = {err:.2e}")
     assert err < 1e-3, f"max |qpos_mjx - qpos_c| = {err:.2e} over 0.5 s on a {ramp_deg} deg ramp"

@@ -126,15 +126,18 @@ def test_standing_under_pd_hold(stand):
     for tr in (a, b):
         assert tr.qpos[-1, model_lib.ROOT_Z] > 1.17 and np.all(tr.foot_force_n[-500:] > 300.0)
         assert tr.foot_force_n[-1].sum() == pytest.approx(9.81 * model_lib.TOTAL_MASS_KG, rel=0.02)
-    # Landing: MuJoCo's soft contacts let the torso sink ~4.5 mm below Bullet for ~0.1 s (measured 4.5 mm).
+    # Measured with the MJCF's foot-sphere solref 0.005 (in brackets: MuJoCo's default 0.02, the MJCF until
+    # 2026-12-13); the tolerances cover both.
+    # Landing: MuJoCo's soft contacts let the torso sink below Bullet for ~0.1 s (2.8 mm [4.5 mm]).
     assert div["height_m"].max() < 6e-3
-    # Settled: the height gap is MuJoCo's static penetration under 90 kg (measured 0.31 mm "world",
-    # 0.33 mm "none"; Bullet sinks 0.01 mm).
+    # Settled: the height gap is MuJoCo's static penetration under 90 kg (0.13 mm [0.31 mm] "world",
+    # 0.14 mm [0.33 mm] "none"; Bullet sinks 0.01 mm).
     final_gap = a.qpos[-1, model_lib.ROOT_Z] - b.qpos[-1, model_lib.ROOT_Z]
     assert -1e-3 < final_gap < 0.0
     # Pitch / forward position: the soft landing excites the robot's slow sway mode (period ~3 s, lightly
-    # damped) in MuJoCo; Bullet's rigid, symmetric impact does not (pitch stays < 1e-6 rad). Measured over
-    # 2 s: 9.1e-3 rad / 8.4 mm without torso actuator, 1.7e-3 rad / 2.5 mm with it.
+    # damped) in MuJoCo; Bullet's rigid, symmetric impact does not (pitch stays < 1e-6 rad). Over 2 s:
+    # 4.2e-3 rad / 3.9 mm [9.1e-3 rad / 8.4 mm] without torso actuator, 0.85e-3 rad / 1.2 mm
+    # [1.7e-3 rad / 2.5 mm] with it.
     assert div["pitch_rad"].max() < 0.02 and div["x_m"].max() < 0.02
     assert np.abs(b.qpos[:, model_lib.QPOS_JOINTS.start]).max() < 1e-5
     # Contact timing: touchdown of both feet within 2 ms, then both agree the feet stay loaded.
@@ -151,15 +154,15 @@ def test_falling_over():
     k = termination_index([a, b])
     ends = [termination_index([t]) for t in (a, b)]
     # The robot tips over its toes and reaches the termination (height 0.8 m or |pitch| 0.98 rad) in both,
-    # measured 0.863 s (MuJoCo) vs 0.871 s (Bullet); 20 ms allowed.
+    # measured 0.866 s [0.863 s] (MuJoCo, foot solref 0.005 [0.02]) vs 0.871 s (Bullet); 20 ms allowed.
     assert all(e < n for e in ends) and abs(ends[0] - ends[1]) * s.mj_model.opt.timestep < 0.02
     div = compare.divergence(s.mj_model, truncate(a, k), truncate(b, k))
     # Until then: torso height within 2 cm, pitch within 0.03 rad, x within 1 cm, legs within 0.03 rad
-    # (measured 1.4e-2 m, 1.6e-2 rad, 2.5e-3 m, 1.9e-2 rad, the largest at the end of the fall, after
-    # MuJoCo's toes start to bounce at ~0.63 s while Bullet's stay in contact).
+    # (measured 1.1e-2 m, 1.2e-2 rad, 1.9e-3 m, 1.4e-2 rad [1.4e-2, 1.6e-2, 2.5e-3, 1.9e-2], the largest
+    # at the end of the fall, after MuJoCo's toes start to bounce at ~0.63 s while Bullet's stay in contact).
     assert div["height_m"].max() < 0.02 and div["pitch_rad"].max() < 0.03
     assert div["x_m"].max() < 0.01 and div["joints_max_rad"].max() < 0.03
-    # Before the bouncing (first 0.6 s) the gap is a few mm / mrad.
+    # Before the bouncing (first 0.6 s) the gap is a few mm / mrad (1.1 mm / 2.6e-3 rad [1.7 mm / 3.6e-3]).
     j = int(0.6 / s.mj_model.opt.timestep)
     assert div["height_m"][:j].max() < 3e-3 and div["pitch_rad"][:j].max() < 6e-3
 
@@ -231,3 +234,25 @@ def test_mjx_matches_mujoco_c_without_contact():
     q, v, f = mjx_rollout(s.mj_model, s.qpos0, s.qvel0, s.torques_nm)
     mjx_tr = compare.Trajectory("mjx", a.time_s, q, v, f, s.torques_nm)
     assert compare.divergence(s.mj_model, a, mjx_tr)["joints_max_rad"].max() < 1e-4
+
+
+@pytest.mark.skipif(not __import__("os").environ.get("MJX_BIPED_PARITY_MJX"),
+                    reason="builds and jits the MJX environment (minutes on 2 CPU cores); set MJX_BIPED_PARITY_MJX=1")
+def test_env_mirror_reproduces_the_environment_step():
+    """EnvMirror on MuJoCo C vs the MJX environment itself, same scripted policy, 20 control steps (0.2 s) from
+    the same reset: the observations (the env's own builder on the twin's state) agree to float32 / solver
+    round-off (measured ~1e-6 over the run at 1.2 m/s; 1e-3 allowed, a wrong ordering or scaling of any
+    component would be >= 1e-2)."""
+    import jax
+
+    from mjx_biped.env import BipedEnv
+    from mjx_biped.parity import envloop
+
+    env = BipedEnv(torso_actuation="world", reward_preset="authors")
+    st = jax.jit(env.reset)(jax.random.PRNGKey(0), speed_mps=1.2, ramp_rad=0.0, phase=0.0)
+    pol = envloop.ReferencePD(env)
+    a = envloop.run_twin_episode(env, MujocoBiped("world"), st, pol, 20, "mujoco")
+    b = envloop.run_mjx_episode(env, st, pol, 20)
+    assert a.obs.shape == b.obs.shape == (20, 55)
+    assert np.abs(a.obs - b.obs).max() < 1e-3
+    assert np.abs(a.traj.qpos - b.traj.qpos).max() < 1e-3

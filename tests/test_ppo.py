@@ -28,11 +28,12 @@ from mjx_biped.ppo.toy_env import ToyEnv, ToyEnvConfig
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def small_cfg(name="config1", **ppo):
+def small_cfg(name="config1", net_extra=None, **ppo):
     kw = dict(total_env_steps=16 * 8 * 6, num_envs=16, unroll_length=8, minibatch_size=32, num_epochs=2)
     kw.update(ppo)
     net = dict(policy_hidden=(32, 32), value_hidden=(32, 32)) if name in ("config1",) else \
         dict(lstm_size=8, policy_hidden=(16,), value_hidden=(16,))
+    net.update(net_extra or {})
     return make_config(name, env="toy", ppo_overrides=kw, network_overrides=net)
 
 
@@ -221,13 +222,14 @@ class ProgressEnv(ToyEnv):
         return s.replace(metrics={**s.metrics, "progress_seen": jnp.float32(0), "v_ref_seen": jnp.float32(0)})
 
 
-@pytest.mark.parametrize("name", ["config1", "config2"])
-def test_rollout_progress_resets_and_logprob_consistency(name):
+@pytest.mark.parametrize("name, dist", [("config1", "clipped_normal"), ("config2", "clipped_normal"),
+                                        ("config1", "tanh_normal")])
+def test_rollout_progress_resets_and_logprob_consistency(name, dist):
     """One rollout longer than an episode: progress written per step, truncation exactly at the episode length,
     fresh reset states after an episode ends, and the training-time forward pass (whole-sequence for the LSTM,
     carry reset at episode starts) reproduces the behaviour log-probabilities and values."""
     env = ProgressEnv(ToyEnvConfig(episode_length=5))
-    cfg = small_cfg(name)
+    cfg = small_cfg(name, net_extra=dict(action_distribution=dist))
     nets = networks.make_actor_critic(cfg.network, env.observation_size, env.action_size)
     w = rollout.wrap_for_training(env, 5)
     N, T, total = 8, 13, 1000
@@ -270,8 +272,13 @@ def test_rollout_progress_resets_and_logprob_consistency(name):
         # without the resets the recurrent pass differs (the carry does matter)
         _, values_no_reset = nets.sequence(norm, params, carry0, data.obs, jnp.zeros_like(data.reset))
         assert np.max(np.abs(np.asarray(values_no_reset) - np.asarray(data.value))) > 1e-4
-    # actions reach the env clipped to [-1, 1]
+    # raw Gaussian samples leave [-1, 1]; the env gets them clipped (clipped_normal) or squashed (tanh_normal)
     assert np.abs(np.asarray(data.raw_action)).max() > 1.0
+    a = np.asarray(nets.distribution.postprocess(data.raw_action))
+    assert np.abs(a).max() <= 1.0
+    expect_a = np.clip(np.asarray(data.raw_action), -1, 1) if dist == "clipped_normal" else \
+        np.tanh(np.asarray(data.raw_action))
+    np.testing.assert_allclose(a, expect_a, rtol=1e-6)
 
 
 # --------------------------------------------------------------------------------- learning and resume
@@ -387,3 +394,20 @@ def test_cli_trains_and_resumes_toy(tmp_path, capsys, monkeypatch):
     assert sorted(p.name for p in (d / "checkpoints").iterdir())[-1] == "3"
     for f in ("config.json", "run.json", "run_resumed.json", "summary.json"):
         assert (d / f).is_file(), f
+
+
+# ------------------------------------------------------------------------ presets vs the real env config
+ENV_FIELDS_MISSING = {"ppo_baseline", "noref"}  # need EnvConfig.imitation_reward / reference_in_observation
+
+
+@pytest.mark.parametrize("name", [n for n in configs.CONFIGS if n not in ENV_FIELDS_MISSING] + [
+    pytest.param(n, marks=pytest.mark.xfail(strict=True, raises=ConfigError,
+                                            reason="the biped EnvConfig has no imitation_reward / "
+                                                   "reference_in_observation field yet"))
+    for n in sorted(ENV_FIELDS_MISSING)])
+def test_every_preset_sets_real_biped_env_fields(name):
+    """Each configuration's environment switches are fields of mjx_biped.env.config.EnvConfig and valid."""
+    from mjx_biped.env.config import EnvConfig
+    cfg = make_config(name)
+    trainer.check_env_overrides(cfg)
+    EnvConfig(**cfg.env_overrides)

@@ -128,13 +128,6 @@ class Demo:
         n_trials = self.shape[-1]
         return np.arange(self.size) // n_trials, self.size // n_trials
 
-    # ---------------------------------------------------------------- early stop
-    def finished(self, x_m, terminated) -> np.ndarray:
-        """True for trials whose results can no longer change (used to stop the rollout early)."""
-        if self.stop_on_goal:
-            return M.done_for_goal(x_m, terminated, M.GOAL_M)
-        return M.fall_step(terminated) <= np.shape(terminated)[1] - 1
-
     # ---------------------------------------------------------------- results
     def summarise(self, traces: dict, dt_s: float) -> dict:
         return SUMMARISERS[self.name](self, traces, dt_s)

@@ -1,8 +1,8 @@
 """Policies for evaluation: a trained checkpoint restored through the ppo package, or an untrained one.
 
-Everything goes through ``mjx_biped.ppo``'s own pieces: ``configs.TrainConfig.from_dict`` for the run's
-config, ``networks.make_actor_critic`` for the networks, ``checkpoint.restore_params`` for the arrays, and
-``networks.make_inference_fn(deterministic=True)`` for the action (the distribution's mode = the clipped mean
+Everything goes through ``mjx_biped.ppo``'s own pieces: ``policy.load_policy`` restores a checkpoint
+(config, networks, parameters, normaliser), ``networks.make_actor_critic`` builds an untrained one, and
+``networks.make_inference_fn(deterministic=True)`` gives the action (the distribution's mode = the clipped mean
 of the Gaussian) with the observation normaliser. A recurrent policy's hidden state is carried by the
 rollout and zeroed on the first step of every trial.
 
@@ -17,7 +17,6 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
-import flax.serialization
 import jax
 import jax.numpy as jnp
 from brax.training.acme import running_statistics, specs
@@ -25,7 +24,6 @@ from brax.training.acme import running_statistics, specs
 from mjx_biped import ASSETS_DIR
 from mjx_biped import model as model_lib
 from mjx_biped.env import observation as obs_lib
-from mjx_biped.ppo import checkpoint as ckpt_lib
 from mjx_biped.ppo import networks as net_lib
 from mjx_biped.ppo.configs import CONFIGS, TrainConfig
 
@@ -94,7 +92,7 @@ def untrained(name: str = "config1", seed: int = 0, env_overrides: dict | None =
     cfg = make_config(name, env_overrides=env_overrides)
     nets = _build_nets(cfg)
     params = nets.init(jax.random.PRNGKey(seed))
-    return Policy(nets, params, _init_normalizer(), cfg, label=f"untrained {name} (seed {seed})",
+    return Policy(nets, params, _mean_std(_init_normalizer()), cfg, label=f"untrained {name} (seed {seed})",
                   group=f"untrained {_group(cfg)}", source=f"untrained (seed {seed})")
 
 
@@ -124,33 +122,37 @@ def is_checkpoint(path) -> bool:
 
 
 def load(path, label: str | None = None) -> Policy:
-    """Restore a trained policy (parameters and normaliser) from a checkpoint path (see the module doc)."""
+    """Restore a trained policy (parameters and normaliser) from a checkpoint path (see the module doc),
+    through ``mjx_biped.ppo.policy.load_policy``."""
+    from mjx_biped.ppo.policy import load_policy
     path = Path(path)
     directory, step = _checkpoint_dir(path)
-    state, cfg_dict, step = ckpt_lib.restore_params(directory, step)
     try:
-        cfg = TrainConfig.from_dict(cfg_dict)
-    except TypeError as e:
-        raise ValueError(f"{str(path)!r}: the checkpoint's config does not match this code's TrainConfig: {e}") \
-            from e
-    nets = _build_nets(cfg)
-    for key in ("params", "normalizer"):
-        if key not in state:
-            raise ValueError(f"{str(path)!r}: the checkpoint lacks {key!r} (has {sorted(state)})")
-    params_t = nets.init(jax.random.PRNGKey(0))
-    try:
-        params = flax.serialization.from_state_dict(params_t, state["params"])
-        normalizer = flax.serialization.from_state_dict(_init_normalizer(), state["normalizer"])
-    except (ValueError, KeyError, TypeError) as e:
-        raise ValueError(f"{str(path)!r}: the stored parameters do not fit network {cfg.network}: {e}") from e
-    shapes_ok = jax.tree.all(jax.tree.map(lambda a, b: jnp.shape(a) == jnp.shape(b), params_t, params))
-    if not shapes_ok:
-        raise ValueError(f"{str(path)!r}: parameter shapes differ from network {cfg.network}")
-    params = jax.tree.map(jnp.asarray, params)
-    normalizer = jax.tree.map(jnp.asarray, normalizer)
+        lp = load_policy(directory, step)
+    except (KeyError, TypeError) as e:
+        raise ValueError(f"{str(path)!r} is not a policy checkpoint of this code (its metadata lacks or "
+                         f"mismatches {e})") from e
+    cfg = lp.config
+    if cfg.env != "biped":
+        raise ValueError(f"{str(path)!r} was trained on env {cfg.env!r}; evaluation needs the biped env")
+    expect = len(model_lib.actuated_joints(cfg.env_overrides.get("torso_actuation", "world")))
+    if lp.nets.action_size != expect or lp.nets.observation_size != obs_lib.OBS_SIZE:
+        raise ValueError(f"{str(path)!r}: network sizes (obs {lp.nets.observation_size}, actions "
+                         f"{lp.nets.action_size}) do not fit the biped (obs {obs_lib.OBS_SIZE}, actions {expect})")
+    template = lp.nets.init(jax.random.PRNGKey(0))
+    same = jax.tree.structure(template) == jax.tree.structure(lp.params) and all(
+        jnp.shape(a) == jnp.shape(b) for a, b in zip(jax.tree.leaves(template), jax.tree.leaves(lp.params)))
+    if not same:
+        raise ValueError(f"{str(path)!r}: the stored parameters do not fit network {cfg.network}")
     desc = CONFIGS.get(cfg.name, (None, None, cfg.name))[2]
-    return Policy(nets, params, normalizer, cfg, label=label or f"{path.name} ({cfg.name}, step {step})",
-                  group=_group(cfg), source=f"{path.resolve()} (step {step}; {desc})", step=step)
+    return Policy(lp.nets, lp.params, _mean_std(lp.normalizer), cfg,
+                  label=label or f"{path.name} ({cfg.name}, step {lp.step})", group=_group(cfg),
+                  source=f"{path.resolve()} (step {lp.step}; {desc})", step=lp.step)
+
+
+def _mean_std(norm):
+    """The normaliser as brax's ``NestedMeanStd`` (what ``running_statistics.normalize`` reads)."""
+    return running_statistics.NestedMeanStd(mean=jnp.asarray(norm.mean), std=jnp.asarray(norm.std))
 
 
 def find_checkpoints(directory=CHECKPOINTS_DIR) -> list[Path]:

@@ -5,12 +5,17 @@
   segment(params, normalizer, state, carry, first[B]) -> (state, carry, records[S, B])  (lax.scan over S steps)
 Policy parameters are arguments (not constants), so checkpoints of one architecture share the compiled code.
 
-``run(demo, ...)`` resets all N trials of a demo at once (padded to ``batch`` with copies of the last trial;
-padding is dropped afterwards) and advances them segment by segment; between segments (Python) it updates
-the progress bar and stops early when every trial is finished (fallen, or for the noisy planes fallen or past
-the goal) - the steps not simulated then repeat the last recorded values, which no metric reads (every metric
-stops at the fall or the goal). There is no Python loop over grid cells; when N > ``max_batch`` the trials are
-split into equal chunks of ``max_batch`` (the last one padded), each one batched rollout.
+``run(demo, ...)`` runs the N trials of a demo through a batch of B slots (B = N unless ``batch`` or
+``max_batch`` says otherwise; all demos on one environment may share one B, hence one compilation). Each
+slot holds one trial; the batch advances segment by segment (``segment_steps`` control steps, one jitted
+``lax.scan``). Between segments (Python: progress bar, bookkeeping) a slot whose trial is finished - its time
+is up, or (``early_stop``) it fell, or on the noisy planes it fell or passed the goal - is re-filled with the
+next pending trial (a masked reset of those slots, same shapes, no recompilation), so no slot idles while
+trials wait and a finished trial costs no further steps. There is no Python loop over grid cells and
+the trial-to-slot assignment does not change any result: trial i always starts from
+``fold_in(PRNGKey(seed), i)`` and the environments of a batch are independent. Steps a trial does not
+simulate after finishing repeat its last recorded values, which no metric reads (every metric stops at the
+fall, the goal or the time limit).
 
 Recorded per step (after the step): ``x_m``, ``terminated`` (env metrics), ``speed_cmd_mps``, ``phase``
 (env info), ``qpos`` (MJX state); index 0 of every trace is the state after the reset. The environment keeps
@@ -20,13 +25,13 @@ The random key of trial i is ``fold_in(PRNGKey(seed), i)``: results do not depen
 
 from __future__ import annotations
 
-import math
 import time
-from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from mjx_biped.eval import metrics as M
 
 RECORD = ("x_m", "terminated", "speed_cmd_mps", "phase", "qpos")
 ALWAYS_KEPT = ("x_m", "terminated", "speed_cmd_mps")
@@ -64,75 +69,122 @@ class Rollout:
             (state, carry, _), recs = jax.lax.scan(body, (state, carry, first), None, length=self.segment_steps)
             return state, carry, recs
 
+        def select(mask, new, old):
+            return jax.tree.map(lambda a, b: jnp.where(mask.reshape(mask.shape + (1,) * (a.ndim - 1)), a, b),
+                                new, old)
+
         self._reset = jax.jit(reset)
         self._segment = jax.jit(segment)
+        self._select = jax.jit(select)
         self._initial_carry = policy.nets.initial_carry
 
     def compatible(self, policy) -> bool:
         return policy.arch_key == self.arch_key
 
     def run(self, demo, policy, *, seed: int = 0, batch: int | None = None, max_batch: int | None = None,
-            progress=None, early_stop: bool = True) -> dict[str, np.ndarray]:
-        """All trials of ``demo``: host traces ``{name: [N, T + 1, ...]}`` for ``ALWAYS_KEPT + demo.keep``,
-        plus ``wall_s`` (float, compilation included), ``simulated_steps`` (int, per trial)."""
+            progress=None, early_stop: bool = True) -> dict:
+        """All trials of ``demo`` through a batch of ``B`` slots (see the module doc). Returns host traces
+        ``{name: [N, T + 1, ...]}`` for ``ALWAYS_KEPT + demo.keep``, and ``wall_s`` (compilation included),
+        ``batch`` (B), ``segments``, ``env_steps`` (control steps simulated, all slots, idle ones included)
+        and ``trial_steps`` (steps that went into some trial's trace)."""
         if not self.compatible(policy):
             raise ValueError("this Rollout was compiled for another network architecture")
         env = self.env
-        dt = env.config.ctrl_dt_s
-        T = demo.n_steps(dt)
+        T = demo.n_steps(env.config.ctrl_dt_s)
         N = demo.size
+        S = self.segment_steps
         keep = tuple(dict.fromkeys(ALWAYS_KEPT + tuple(demo.keep)))
         bad = set(keep) - set(RECORD)
         if bad:
             raise ValueError(f"demo {demo.name!r} asks for unknown traces {sorted(bad)}; known: {RECORD}")
+        if max_batch is not None and max_batch < 1:
+            raise ValueError(f"max_batch={max_batch} must be >= 1")
+        B = int(batch or min(N, max_batch or N))
+        if B < 1:
+            raise ValueError(f"batch={batch} must be >= 1")
         params = demo.reset_params(env.config.command_knots)
-        chunk = min(N, max_batch or N)
-        n_chunks = math.ceil(N / chunk)
-        B = int(batch or chunk)
-        if B < chunk:
-            raise ValueError(f"batch={B} is smaller than the chunk of {chunk} trials (max_batch={max_batch})")
         base = jax.random.PRNGKey(seed)
-        out = {k: [] for k in keep}
-        simulated = []
-        t0 = time.perf_counter()
-        n_seg = math.ceil(T / self.segment_steps)
+        t_start = time.perf_counter()
+
+        out = None
+        slot_trial = np.full(B, -1)
+        slot_t = np.zeros(B, np.int64)
+        pending = list(range(N))[::-1]                      # pop() takes the lowest index first
+        finished = np.zeros(N, bool)
+        x0 = np.zeros(N)
+        trial_steps = segments = 0
         if progress is not None:
-            progress.reset(total=n_chunks * n_seg)
-        for c in range(n_chunks):
-            idx = np.arange(c * chunk, min((c + 1) * chunk, N))
-            pad = np.concatenate([idx, np.full(B - idx.size, idx[-1])])
-            keys = jax.vmap(lambda i: jax.random.fold_in(base, i))(jnp.asarray(pad))
-            state = self._reset(keys, *(jnp.asarray(params[k][pad]) for k in
+            progress.reset(total=N * T)
+
+        def reset_slots(slots, state, first):
+            """Give the next pending trials to ``slots``; returns (state, first)."""
+            nonlocal out
+            trials = np.array([pending.pop() for _ in range(min(len(slots), len(pending)))], np.int64)
+            slots = np.asarray(slots)[:trials.size]
+            idx = np.zeros(B, np.int64) if state is None else np.full(B, -1)
+            if state is None:                            # first fill: empty slots run a copy of trial 0
+                idx[:] = trials[0]
+            idx[slots] = trials
+            src = np.where(idx < 0, trials[0] if trials.size else 0, idx)
+            keys = jax.vmap(lambda i: jax.random.fold_in(base, i))(jnp.asarray(src))
+            fresh = self._reset(keys, *(jnp.asarray(params[k][src]) for k in
                                         ("speed_profile_mps", "ramp_rad", "terrain_id", "terrain_amplitude_m")))
-            carry = self._initial_carry(B)
-            first = jnp.ones((B,), jnp.float32)
-            recs = {k: [v[:, None]] for k, v in _host(record(state), keep).items()}
-            steps = 0
-            for s in range(n_seg):
-                state, carry, r = self._segment(policy.params, policy.normalizer, state, carry, first)
-                first = jnp.zeros((B,), jnp.float32)
-                for k, v in _host(r, keep).items():
-                    recs[k].append(np.swapaxes(v, 0, 1))
-                steps += self.segment_steps
-                if progress is not None:
-                    progress.update(1)
-                if early_stop and steps < T:
-                    x = np.concatenate(recs["x_m"], axis=1)
-                    term = np.concatenate(recs["terminated"], axis=1)
-                    if demo.finished(x[:idx.size], term[:idx.size]).all():
-                        if progress is not None:
-                            progress.update(n_seg - s - 1)
-                        break
-            simulated.append(min(steps, T))
+            mask = np.zeros(B, bool)
+            mask[slots] = True
+            state = fresh if state is None else self._select(jnp.asarray(mask), fresh, state)
+            rec0 = _host(record(fresh), keep)
+            if out is None:
+                out = {k: np.zeros((N, T + 1) + v.shape[1:], np.float32) for k, v in rec0.items()}
+            for k, v in rec0.items():
+                out[k][trials, 0] = v[slots]
+            x0[trials] = rec0["x_m"][slots]
+            slot_trial[slots] = trials
+            slot_t[slots] = 0
+            first = np.where(mask, 1.0, first)
+            return state, first
+
+        state, first = reset_slots(np.arange(min(B, N)), None, np.zeros(B, np.float32))
+        carry = self._initial_carry(B)
+        while (slot_trial >= 0).any():
+            state, carry, r = self._segment(policy.params, policy.normalizer, state, carry,
+                                            jnp.asarray(first, jnp.float32))
+            segments += 1
+            first = np.zeros(B, np.float32)
+            r = {k: np.swapaxes(v, 0, 1) for k, v in _host(r, keep).items()}      # [B, S, ...]
+            act = np.flatnonzero(slot_trial >= 0)
+            rows = slot_trial[act]
+            cols = slot_t[act, None] + 1 + np.arange(S)[None]                    # [A, S]
+            valid = cols <= T
+            rr, cc = np.broadcast_to(rows[:, None], cols.shape)[valid], cols[valid]
             for k in keep:
-                v = np.concatenate(recs[k], axis=1)[:idx.size, :T + 1]
-                if v.shape[1] < T + 1:                                  # early stop: hold the last values
-                    v = np.concatenate([v, np.repeat(v[:, -1:], T + 1 - v.shape[1], axis=1)], axis=1)
-                out[k].append(v)
-        res = {k: np.concatenate(v, axis=0) for k, v in out.items()}
-        res["wall_s"] = time.perf_counter() - t0
-        res["simulated_steps"] = int(max(simulated))
-        res["batch"] = B
+                out[k][rr, cc] = r[k][act][valid]
+            n_new = valid.sum(axis=1)
+            trial_steps += int(n_new.sum())
+            slot_t[act] += n_new
+            # finished = fallen, or (noisy planes) fallen or past the goal: the metrics' own definitions applied
+            # to this segment's traces, with the trial's start position prepended
+            seg_x = np.concatenate([x0[rows, None], np.where(valid, r["x_m"][act], x0[rows, None])], axis=1)
+            seg_t = np.concatenate([np.zeros((rows.size, 1)), np.where(valid, r["terminated"][act], 0.0)], axis=1)
+            if demo.stop_on_goal:
+                finished[rows] |= M.done_for_goal(seg_x, seg_t, M.GOAL_M)
+            else:
+                finished[rows] |= M.fall_step(seg_t) <= S
+            over = slot_t[act] >= T
+            stop = over | (early_stop & finished[rows])
+            done_slots, done_trials = act[stop], rows[stop]
+            for s_, tr in zip(done_slots, done_trials):                         # hold the last values
+                t = slot_t[s_]
+                if t < T:
+                    for k in keep:
+                        out[k][tr, t + 1:] = out[k][tr, t]
+            if progress is not None:
+                progress.update(int(n_new.sum()) + int((T - slot_t[done_slots]).sum()))
+            slot_trial[done_slots] = -1
+            if done_slots.size and pending:
+                state, first = reset_slots(done_slots, state, first)
+        res = {k: v.astype(np.float64) if v.dtype == np.float32 else v for k, v in (out or {}).items()}
+        res.update(wall_s=time.perf_counter() - t_start, batch=B, segments=segments, env_steps=segments * S * B,
+                   trial_steps=trial_steps)
         return res
 
 

@@ -33,7 +33,7 @@ class EvalConfig:
     max_batch: int | None = None          # split a demo into chunks of at most this many trials
     segment_steps: int = SEGMENT_STEPS
     progress: bool = True
-    early_stop: bool = True               # stop a demo once every trial is finished (benchmarks: False)
+    early_stop: bool = True               # a finished trial frees its slot (benchmarks of the worst case: False)
     share_batch: bool = True              # pad the demos of one environment to one batch size (one compilation)
 
     def to_dict(self):
@@ -116,9 +116,10 @@ class Evaluator:
             results[d.name] = summary
             meta["timings_s"][d.name] = traces["wall_s"]
             meta["grid_sizes"][d.name] = {"trials": d.size, "batch": traces["batch"],
-                                          "steps": d.n_steps(env.config.ctrl_dt_s),
-                                          "simulated_steps": traces["simulated_steps"]}
-            self.log(f"  {d.name}: {d.size} trials, {traces['simulated_steps']} steps in {traces['wall_s']:.1f} s "
+                                          "steps": d.n_steps(env.config.ctrl_dt_s), "segments": traces["segments"],
+                                          "env_steps": traces["env_steps"], "trial_steps": traces["trial_steps"]}
+            self.log(f"  {d.name}: {d.size} trials x {d.n_steps(env.config.ctrl_dt_s)} steps, batch {traces['batch']}, "
+                     f"{traces['segments']} segments in {traces['wall_s']:.1f} s; "
                      + " ".join(f"{k}={_fmt(v)}" for k, v in summary["scalars"].items()))
         results["_meta"] = meta
         if out_dir is not None:

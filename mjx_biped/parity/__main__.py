@@ -18,25 +18,42 @@ def main(argv=None) -> int:
     ap.add_argument("--no-env", action="store_true", help="skip the closed loop through the environment")
     ap.add_argument("--env-speeds", type=float, nargs="+", default=[0.6, 1.2], metavar="MPS",
                     help="commanded speeds of the environment episodes (m/s)")
+    ap.add_argument("--solref-sweep", type=float, nargs="*", default=None, metavar="S",
+                    help="also rerun the contact scenarios (MuJoCo C vs PyBullet) with the foot spheres' solref time "
+                         "constant set to each value (default list 0.005 0.01 0.02 s when given without values)")
     ap.add_argument("--transfer", action="store_true",
-                    help="also run the policy-transfer grid (flat and ramps, MJX vs PyBullet) with the scripted "
-                         "ReferencePD policy (no trained-policy loader exists yet)")
+                    help="also run the policy-transfer grid (flat and ramps, MJX vs PyBullet), with --policy or "
+                         "else the scripted ReferencePD policy")
+    ap.add_argument("--policy", default=None, metavar="CHECKPOINT",
+                    help="trained checkpoint for the transfer grid (eval.policy.load); 'untrained' for a freshly "
+                         "initialised Configuration 1 network (pipeline check only)")
+    ap.add_argument("--transfer-trials", type=int, default=1)
+    ap.add_argument("--transfer-episode-s", type=float, default=10.0)
     ap.add_argument("--transfer-speeds", type=float, nargs="+", default=[0.5, 1.0, 1.5], metavar="MPS")
     ap.add_argument("--transfer-ramps", type=float, nargs="+", default=[-5.0, 0.0, 5.0], metavar="DEG")
     args = ap.parse_args(argv)
     from mjx_biped.parity.run import run_all
     t0 = time.perf_counter()
-    run_all(args.out, use_mjx=not args.no_mjx, use_env=not args.no_env, env_speeds_mps=tuple(args.env_speeds))
+    sweep = () if args.solref_sweep is None else (tuple(args.solref_sweep) or (0.005, 0.01, 0.02))
+    run_all(args.out, use_mjx=not args.no_mjx, use_env=not args.no_env, env_speeds_mps=tuple(args.env_speeds),
+            solref_timeconsts_s=sweep)
     if args.transfer:
         import json
         from pathlib import Path
 
         from mjx_biped.env import BipedEnv
         from mjx_biped.parity import envloop, transfer
-        env = BipedEnv(torso_actuation="world", reward_preset="authors")
-        rows = transfer.transfer_grid(env, envloop.ReferencePD(env), args.transfer_speeds, args.transfer_ramps)
-        (Path(args.out) / "transfer.json").write_text(json.dumps(rows, indent=1))
-        print("policy transfer, scripted ReferencePD (not a trained policy):")
+        if args.policy is None:
+            env = BipedEnv(torso_actuation="world", reward_preset="authors")
+            policy, label = envloop.ReferencePD(env), "scripted ReferencePD (not a trained policy)"
+        else:
+            from mjx_biped.eval import policy as eval_policy
+            pol = eval_policy.untrained("config1") if args.policy == "untrained" else eval_policy.load(args.policy)
+            env, policy, label = transfer.env_for(pol), transfer.CheckpointPolicy(pol), pol.label
+        rows = transfer.transfer_grid(env, policy, args.transfer_speeds, args.transfer_ramps,
+                                      trials=args.transfer_trials, episode_s=args.transfer_episode_s)
+        (Path(args.out) / "transfer.json").write_text(json.dumps({"policy": label, "rows": rows}, indent=1))
+        print(f"policy transfer, {label}:")
         print(transfer.table(rows))
     print(f"wrote {args.out}/summary.json and plots in {time.perf_counter() - t0:.1f} s")
     return 0

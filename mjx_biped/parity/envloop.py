@@ -69,6 +69,9 @@ class EnvEpisode:
     terminated_step: int | None
 
 
+_POST_CACHE = {}   # id(env) -> (env, jitted post-physics function): one compilation per environment
+
+
 class EnvMirror:
     """The environment's control step on a twin (``MujocoBiped`` / ``BulletBiped``)."""
 
@@ -79,24 +82,52 @@ class EnvMirror:
         if abs(sim.dt_s - cfg.sim_dt_s) > 1e-12:
             raise ValueError(f"twin timestep {sim.dt_s} differs from the env's {cfg.sim_dt_s}")
         self.env, self.sim, self.cfg = env, sim, cfg
-        self.max_tau = np.asarray(cfg.max_torque_nm)[np.asarray(model_lib.actuated_joints(cfg.torso_actuation))]
+        self.actuated = np.asarray(model_lib.actuated_joints(cfg.torso_actuation))
+        self.max_tau = np.asarray(cfg.max_torque_nm)[self.actuated]
+        entry = _POST_CACHE.get(id(env))
+        if entry is None or entry[0] is not env:
+            entry = _POST_CACHE[id(env)] = (env, self._make_post())
+        self._post = entry[1]
 
     def reset(self, state):
         """Start from the env's reset ``state`` (brax State); returns the observation (numpy)."""
-        import jax
-        self.info = jax.tree.map(lambda x: x, dict(state.info))
+        self.info = dict(state.info)
         ps = state.pipeline_state
         self.sim.set_state(np.asarray(ps.qpos, float), np.asarray(ps.qvel, float))
         self.tau = np.asarray(self.info["tau_nm"], float)
         return np.asarray(state.obs)
 
-    def step(self, action):
-        """One control step; returns (obs, terminated, filtered torque)."""
+    def _make_post(self):
+        """The jitted part of the env's step that follows the physics: phase, reference, info, observation,
+        termination (the env's own functions, traced once)."""
+        import jax
         import jax.numpy as jnp
         from mjx_biped.env import rewards as rew
         from mjx_biped.gait import reference as ref_lib
 
-        env, cfg, info = self.env, self.cfg, self.info
+        env, cfg = self.env, self.cfg
+
+        def post(info, qpos, qvel, q_prev, action7, tau):
+            time_s = info["time_s"] + cfg.ctrl_dt_s
+            v_cmd = env.command(info, time_s)
+            coeffs = env._coefficients(v_cmd)
+            phase = ref_lib.advance_phase(info["phase"], coeffs[2], cfg.ctrl_dt_s)
+            ref = env._reference(coeffs, phase)
+            info = dict(info)
+            info.update({"phase": phase, "time_s": time_s, "step": info["step"] + 1, "speed_cmd_mps": v_cmd,
+                         "tau_nm": tau, "action_prev": action7, "q_prev": q_prev})
+            obs = env._observation(SimpleNamespace(qpos=qpos, qvel=qvel), info, q_prev, ref)
+            x = qpos[model_lib.ROOT_X]
+            height = qpos[model_lib.ROOT_Z] - env.ground_height(info, x)
+            return info, obs, rew.terminated(height, qpos[model_lib.QPOS_JOINTS.start], cfg)
+
+        return jax.jit(post)
+
+    def step(self, action):
+        """One control step; returns (obs, terminated, filtered torque of the last substep)."""
+        import jax.numpy as jnp
+
+        cfg = self.cfg
         action = np.clip(np.asarray(action, float), -1.0, 1.0)
         target = action * self.max_tau
         q_prev = self.sim.state()[0][model_lib.QPOS_JOINTS]
@@ -105,22 +136,11 @@ class EnvMirror:
             self.tau = g * target + (1.0 - g) * self.tau
             self.sim.step(self.tau)
         qpos, qvel = self.sim.state()
-        time_s = info["time_s"] + cfg.ctrl_dt_s
-        v_cmd = env.command(info, time_s)
-        coeffs = env._coefficients(v_cmd)
-        phase = ref_lib.advance_phase(info["phase"], coeffs[2], cfg.ctrl_dt_s)
-        ref = env._reference(coeffs, phase)
         action7 = np.zeros(7)
-        action7[np.asarray(model_lib.actuated_joints(cfg.torso_actuation))] = action
-        info.update({"phase": phase, "time_s": time_s, "step": info["step"] + 1, "speed_cmd_mps": v_cmd,
-                     "tau_nm": jnp.asarray(self.tau, jnp.float32), "action_prev": jnp.asarray(action7, jnp.float32),
-                     "q_prev": jnp.asarray(q_prev, jnp.float32)})
-        data = SimpleNamespace(qpos=jnp.asarray(qpos, jnp.float32), qvel=jnp.asarray(qvel, jnp.float32))
-        obs = np.asarray(env._observation(data, info, jnp.asarray(q_prev, jnp.float32), ref))
-        x = qpos[model_lib.ROOT_X]
-        height = qpos[model_lib.ROOT_Z] - float(env.ground_height(info, x))
-        term = bool(rew.terminated(height, qpos[model_lib.QPOS_JOINTS.start], cfg))
-        return obs, term, self.tau.copy()
+        action7[self.actuated] = action
+        f32 = lambda x: jnp.asarray(x, jnp.float32)
+        self.info, obs, term = self._post(self.info, f32(qpos), f32(qvel), f32(q_prev), f32(action7), f32(self.tau))
+        return np.asarray(obs), bool(term), self.tau.copy()
 
 
 def _episode(name, dt, qs, vs, fs, ts, obs, acts, term) -> EnvEpisode:

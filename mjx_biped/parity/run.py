@@ -21,6 +21,53 @@ FALL_END_HEIGHT_M = 0.8
 FALL_END_PITCH_RAD = 0.98
 
 
+def model_info(m=None) -> dict:
+    """What the numbers depend on: the MJCF's hash and the foot spheres' contact parameters."""
+    import hashlib
+    m = model_lib.load_model("world") if m is None else m
+    g = scenarios.foot_geom_ids(m)
+    return {"contact_solref_effective": effective_contact_solref(m),"mjcf": str(model_lib.MODEL_PATH), "mjcf_sha256": hashlib.sha256(model_lib.MODEL_PATH.read_bytes()).hexdigest(),
+            "foot_solref": m.geom_solref[g[0]].tolist(), "foot_solimp": m.geom_solimp[g[0]].tolist(),
+            "floor_solref": m.geom_solref[0].tolist(),
+            "solref_rule": "MuJoCo mixes a contact pair's solref by solmix weights (equal: the mean)"}
+
+
+def effective_contact_solref(m) -> list:
+    """The solref MuJoCo uses for a foot-floor contact (the stand pose, 1 mm into the floor)."""
+    import mujoco
+    d = mujoco.MjData(m)
+    d.qpos[model_lib.ROOT_Z] = model_lib.STANDING_TORSO_HEIGHT_M - 1e-3
+    mujoco.mj_forward(m, d)
+    if d.ncon == 0:
+        raise RuntimeError("no foot contact in the stand pose 1 mm into the floor")
+    return d.contact[0].solref.tolist()
+
+
+def solref_sweep(timeconsts_s) -> list:
+    """The contact scenarios (C vs PyBullet) with the foot spheres' solref time constant set to each value:
+    how MuJoCo's contact softness moves the gap to Bullet. Rows {timeconst_s, scenario, quantity: max}."""
+    rows = []
+    for tc in timeconsts_s:
+        for make in (lambda: scenarios.stand_pd("world"), lambda: scenarios.stand_pd("none"),
+                     lambda: scenarios.fall_forward("none")):
+            s = make()
+            scenarios.set_foot_solref(s.mj_model, tc)
+            trajs, _ = run_closed(s, use_mjx=False)
+            n = termination_index(trajs) if s.name.startswith("fall") else trajs[0].qpos.shape[0]
+            c = compare.summary(s.mj_model, *[truncate(t, n) for t in trajs])
+            a, b = trajs
+            row = {"timeconst_s": tc, "effective_solref": effective_contact_solref(s.mj_model), "scenario": s.name,
+                   **{k: c["quantities"][k]["max"] for k in ("height_m", "pitch_rad", "x_m", "joints_max_rad")},
+                   "settled_height_gap_m": float(a.qpos[-1, model_lib.ROOT_Z] - b.qpos[-1, model_lib.ROOT_Z]),
+                   "contact_events": [c["contact"]["events_ref"], c["contact"]["events_other"]]}
+            if s.name.startswith("fall"):
+                row["termination_s"] = [termination_index([t]) * s.mj_model.opt.timestep for t in trajs]
+            rows.append(row)
+            print(f"foot solref {tc:.3f} s (contact {row['effective_solref'][0]:.4f} s) {s.name:18s} max |diff| z {row['height_m']:.2e} m, pitch {row['pitch_rad']:.2e} "
+                  f"rad, x {row['x_m']:.2e} m, joints {row['joints_max_rad']:.2e} rad", flush=True)
+    return rows
+
+
 def _twins(s):
     return (MujocoBiped(s.torso_actuation, mj_model=s.mj_model), BulletBiped(s.torso_actuation, mj_model=s.mj_model))
 
@@ -89,10 +136,14 @@ def _record(out_dir: Path, name: str, m, trajs, timing, report: dict, note: str 
     print(f"{name:24s} max |diff| vs mujoco -> {line}", flush=True)
 
 
-def run_all(out_dir, use_mjx: bool = True, use_env: bool = True, env_speeds_mps=(0.6, 1.2)) -> dict:
+def run_all(out_dir, use_mjx: bool = True, use_env: bool = True, env_speeds_mps=(0.6, 1.2),
+            solref_timeconsts_s=()) -> dict:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    report = {}
+    report = {"_model": model_info()}
+    print(f"model: {report['_model']['mjcf']} sha256 {report['_model']['mjcf_sha256'][:12]}, foot solref "
+          f"{report['_model']['foot_solref']}, foot-floor contact solref {report['_model']['contact_solref_effective']}",
+          flush=True)
     for s in (scenarios.swing_fixed_root(), scenarios.swing_free("world"), scenarios.swing_free("none")):
         trajs, timing = run_open(s, use_mjx)
         clearance = scenarios.joint_limit_clearance_rad(s.mj_model, trajs[0].qpos)
@@ -118,6 +169,10 @@ def run_all(out_dir, use_mjx: bool = True, use_env: bool = True, env_speeds_mps=
             f"closed loop, legs PD-held, until the first termination at {trajs[0].time_s[n - 1]:.3f} s")
     if use_env:
         report.update(run_env_episodes(out_dir, env_speeds_mps))
+    if solref_timeconsts_s:
+        report["_solref_sweep"] = solref_sweep(solref_timeconsts_s)
+    if model_info()["mjcf_sha256"] != report["_model"]["mjcf_sha256"]:
+        raise RuntimeError(f"{model_lib.MODEL_PATH} changed during the run; its numbers mix two models")
     (out_dir / "summary.json").write_text(json.dumps(report, indent=1))
     return report
 

@@ -44,6 +44,20 @@ STAND_DROP_M = 0.02
 FALL_LEAN_RAD = 0.2
 
 
+def foot_geom_ids(m: mujoco.MjModel) -> np.ndarray:
+    return np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, g) for side in model_lib.FOOT_CONTACT_GEOMS
+                     for g in side])
+
+
+def set_foot_solref(m: mujoco.MjModel, timeconst_s: float, dampratio: float = 1.0) -> mujoco.MjModel:
+    """Set the foot spheres' contact ``solref`` (MuJoCo's contact softness; PyBullet has no such knob) in
+    place, for the sensitivity sweep; returns ``m``."""
+    if not timeconst_s >= 2 * m.opt.timestep:
+        raise ValueError(f"solref time constant {timeconst_s} s must be >= 2 timesteps ({2 * m.opt.timestep} s)")
+    m.geom_solref[foot_geom_ids(m)] = [timeconst_s, dampratio]
+    return m
+
+
 def fixed_root_model(torso_actuation: str = "world") -> mujoco.MjModel:
     """The biped with its torso welded to the world ``FIXED_ROOT_HEIGHT_M`` above the ground (no root joints,
     no torso actuator): qpos = the six leg joints."""

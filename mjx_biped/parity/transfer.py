@@ -5,8 +5,10 @@ For every (commanded speed, ramp angle, trial): an episode of ``episode_s`` from
 termination within the episode; ``speed_error_mps`` = |mean forward speed - commanded speed|, the mean
 forward speed being the torso CoM's horizontal displacement over the time survived. A policy is any
 callable ``obs -> action`` (numpy), optionally with ``reset()`` called before each episode (recurrent
-policies). ``python -m mjx_biped.parity --transfer`` runs it with the scripted ``ReferencePD`` (which falls:
-every entry fails) until a trained policy loader exists.
+policies); ``CheckpointPolicy`` wraps the eval suite's ``eval.policy.Policy``.
+``python -m mjx_biped.parity --out DIR --transfer --policy CHECKPOINT`` runs it for a trained checkpoint in
+the environment it was trained in (``env_for``); without ``--policy`` it uses the scripted ``ReferencePD``
+(which falls: every entry fails).
 """
 
 from __future__ import annotations
@@ -62,3 +64,36 @@ def table(rows) -> str:
             cells += [f"{np.mean([r['success'] for r in rs]):.2f}", f"{np.mean([r['speed_error_mps'] for r in rs]):.3f}"]
         out.append(f"| {v:.2f} | {ramp:+.1f} | " + " | ".join(cells) + " |")
     return "\n".join(out)
+
+
+class CheckpointPolicy:
+    """An ``eval.policy.Policy`` (a restored checkpoint, or ``eval.policy.untrained``) as the numpy callable
+    ``obs -> action`` this module takes: deterministic action (the eval suite's ``apply_fn``, with the
+    observation normaliser), the recurrent carry kept between calls and zeroed on the first step after
+    ``reset()``."""
+
+    def __init__(self, policy):
+        import jax
+        self.policy = policy
+        self._fn = jax.jit(policy.apply_fn())
+        self.reset()
+
+    def reset(self) -> None:
+        self._carry = self.policy.nets.initial_carry(1)
+        self._first = True
+
+    def __call__(self, obs) -> np.ndarray:
+        import jax.numpy as jnp
+        reset = jnp.asarray([self._first])
+        self._first = False
+        self._carry, action = self._fn(self.policy.normalizer, self.policy.params, self._carry,
+                                       jnp.asarray(obs, jnp.float32)[None], reset)
+        return np.asarray(action[0], float)
+
+
+def env_for(policy):
+    """The flat-ground / ramp environment the policy was trained in (its ``env_overrides``, terrain "plane")."""
+    from mjx_biped.env import BipedEnv, EnvConfig
+    overrides = dict(policy.env_overrides)
+    overrides["terrain"] = "plane"
+    return BipedEnv(EnvConfig(**overrides))

@@ -13,7 +13,6 @@ Python only runs between updates (logging, checkpoints); nothing Python runs ins
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 import time
 from pathlib import Path
