@@ -85,8 +85,9 @@ def main(argv=None) -> int:
             policy_lib.find_checkpoints(policy_lib.CHECKPOINTS_DIR)
         if not paths:
             print(f"error: no shipped checkpoint in {policy_lib.CHECKPOINTS_DIR}/ (no trained policy has been "
-                  f"shipped yet). Train one with train.py and pass its run directory with --checkpoint PATH, or "
-                  f"run `python eval.py --quick --untrained config1` for a smoke test of the pipeline.",
+                  f"shipped yet). Train one with train.py and pass its run directory with --checkpoint PATH (or "
+                  f"ship it: `python -m mjx_biped.ppo.policy export RUN_DIR assets/checkpoints/NAME`), or run "
+                  f"`python eval.py --quick --untrained config1` for a smoke test of the pipeline.",
                   file=sys.stderr)
             return 1
         sources = [("checkpoint", p) for p in paths]

@@ -35,8 +35,7 @@ def _time(fn, *args, repeats: int = 2) -> float:
 
 
 def bench(num_envs: int, steps: int, terrain: str, torso_actuation: str) -> tuple[float, float]:
-    kw = {"ramp_range_deg": (0.0, 0.0)} if terrain == "noisy" else {}
-    env = BipedEnv(terrain=terrain, torso_actuation=torso_actuation, **kw)
+    env = BipedEnv(terrain=terrain, torso_actuation=torso_actuation)
     state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), num_envs))
     actions = 0.1 * jax.random.normal(jax.random.PRNGKey(1), (steps, num_envs, env.action_size))
 

@@ -7,7 +7,7 @@ for PyBullet and MuJoCo C (one ``stepSimulation`` / ``mj_step`` per call, the wa
 ``parity.compare`` drive them), inside the jitted ``lax.scan`` for MJX. MJX is also timed batched
 (``vmap`` over environments) for its throughput; compilation is excluded and reported separately.
 
-    python bench/sim_step_rates.py [--seconds 2] [--mjx-batch 1 64 256] [--no-mjx]
+    python bench/sim_step_rates.py [--seconds 2] [--mjx-batch 1 64 256] [--no-mjx] [--no-bullet]
 """
 
 from __future__ import annotations
@@ -19,7 +19,6 @@ import time
 import numpy as np
 
 from mjx_biped.parity import scenarios
-from mjx_biped.parity.bullet import BulletBiped
 from mjx_biped.parity.mujoco_twin import MujocoBiped
 
 
@@ -73,12 +72,15 @@ def main(argv=None) -> int:
     ap.add_argument("--seconds", type=float, default=2.0, help="simulated seconds per timing (1 ms steps)")
     ap.add_argument("--mjx-batch", type=int, nargs="+", default=[1, 64], help="MJX batch sizes")
     ap.add_argument("--no-mjx", action="store_true")
+    ap.add_argument("--no-bullet", action="store_true", help="skip PyBullet (e.g. on a machine without it)")
     args = ap.parse_args(argv)
     s = scenarios.stand_pd("world")
     n = int(round(args.seconds / s.mj_model.opt.timestep))
     rows = []
-    with BulletBiped("world", mj_model=s.mj_model) as b:
-        rows.append(("PyBullet 3.2.7 (DIRECT)", 1, rate_twin(b, s, n), None))
+    if not args.no_bullet:
+        from mjx_biped.parity.bullet import BulletBiped
+        with BulletBiped("world", mj_model=s.mj_model) as b:
+            rows.append(("PyBullet 3.2.7 (DIRECT)", 1, rate_twin(b, s, n), None))
     rows.append(("MuJoCo C (mj_step)", 1, rate_twin(MujocoBiped("world", mj_model=s.mj_model), s, n), None))
     if not args.no_mjx:
         import jax

@@ -55,7 +55,7 @@ def plane():
     (dict(reward_preset="mine"), "reward_preset='mine'"),
     (dict(torso_actuation="hips"), "torso_actuation='hips'"),
     (dict(terrain="moon"), "terrain='moon'"),
-    (dict(terrain="noisy"), r"ramp_range_deg.*terrain='noisy'"),
+    (dict(terrain="noisy", ramp_range_deg=(-5.0, 5.0)), r"ramp_range_deg.*terrain='noisy'"),
     (dict(ctrl_dt_s=0.0105), "integer multiple"),
     (dict(imitation_decay_alpha=1.0), "imitation_decay_alpha"),
     (dict(imitation_vel_weights=(0.1, 0.1)), "imitation_vel_weights"),
@@ -66,6 +66,17 @@ def plane():
 def test_bad_config_raises(kwargs, match):
     with pytest.raises(ValueError, match=match):
         EnvConfig(**kwargs)
+
+
+def test_episode_param_checks(plane):
+    env = plane[0]
+    env.check_episode_params(speed_mps=np.array([0.0, 2.2]), ramp_rad=np.deg2rad([-15.0, 15.0]))
+    with pytest.raises(ValueError, match="ramp_rad"):
+        env.check_episode_params(ramp_rad=np.deg2rad([0.0, 16.0]))
+    with pytest.raises(ValueError, match="speed_mps"):
+        env.check_episode_params(speed_mps=np.array([-0.5]))
+    with pytest.raises(ValueError, match="terrain_id"):
+        env.check_episode_params(terrain_id=np.array([0]))  # plane env has no height fields
 
 
 def test_presets_resolve_and_explicit_values_win():
@@ -321,7 +332,8 @@ def test_256_envs_20_steps_no_nan_torso_none():
 
 
 def test_noisy_terrain_per_env_height_fields():
-    env = BipedEnv(generator=GEN, terrain="noisy", ramp_range_deg=(0.0, 0.0))
+    env = BipedEnv(generator=GEN, terrain="noisy")
+    assert env.config.ramp_range_deg == (0.0, 0.0)
     n = 4
     ids = jnp.array([T.terrain_id("NP0", 2.0), T.terrain_id("NP0", 2.0), T.terrain_id("NP1", 1.0), 0])
     amps = jnp.array([0.0, 0.05, 0.1, 0.2])

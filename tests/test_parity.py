@@ -2,11 +2,11 @@
 
 Tolerances and why (docs/parity.md has the measured numbers):
   * kinematics, mass matrix, bias forces: both are float64 evaluations of the same rigid-body model, so the
-    issue's 1e-6 (m, relative) is a loose bound (measured: 1e-7 m on link frames, ~1e-16 relative).
+    issue's 1e-6 (m, relative) is a loose bound (measured: 1.6e-7 m on link frames, ~1e-16 relative).
   * contact-free swings, 0.5 s, 1e-3 rad: both integrate the same equations with semi-implicit Euler at
     1 ms (measured ~1e-15 rad) as long as no joint limit is touched (checked; the limit models differ).
-  * contact (standing, falling): the contact models differ (MuJoCo: soft convex contacts that penetrate
-    and let the feet creep; Bullet: rigid LCP contacts with ERP), so tolerances are a margin over the
+  * contact (standing, falling): the contact models differ (MuJoCo: soft convex contacts that penetrate;
+    Bullet: rigid LCP contacts with position-error correction), so tolerances are a margin over the
     measured gap, each stated beside its assertion.
 """
 
@@ -126,18 +126,18 @@ def test_standing_under_pd_hold(stand):
     for tr in (a, b):
         assert tr.qpos[-1, model_lib.ROOT_Z] > 1.17 and np.all(tr.foot_force_n[-500:] > 300.0)
         assert tr.foot_force_n[-1].sum() == pytest.approx(9.81 * model_lib.TOTAL_MASS_KG, rel=0.02)
-    # Measured with the MJCF's foot-sphere solref 0.005 (in brackets: MuJoCo's default 0.02, the MJCF until
-    # 2026-12-13); the tolerances cover both.
-    # Landing: MuJoCo's soft contacts let the torso sink below Bullet for ~0.1 s (2.8 mm [4.5 mm]).
+    # Measured ranges below are over foot-floor contact solref time constants 0.0125 - 0.02 s
+    # (``python -m mjx_biped.parity --solref-sweep``; the MJCF's foot solref is being tuned); the tolerances
+    # cover the whole range.
+    # Landing: MuJoCo's soft contacts let the torso sink below Bullet for ~0.1 s (2.8 - 4.5 mm).
     assert div["height_m"].max() < 6e-3
-    # Settled: the height gap is MuJoCo's static penetration under 90 kg (0.13 mm [0.31 mm] "world",
-    # 0.14 mm [0.33 mm] "none"; Bullet sinks 0.01 mm).
+    # Settled: the height gap is MuJoCo's static penetration under 90 kg (0.13 - 0.33 mm; Bullet sinks
+    # 0.01 mm).
     final_gap = a.qpos[-1, model_lib.ROOT_Z] - b.qpos[-1, model_lib.ROOT_Z]
     assert -1e-3 < final_gap < 0.0
     # Pitch / forward position: the soft landing excites the robot's slow sway mode (period ~3 s, lightly
     # damped) in MuJoCo; Bullet's rigid, symmetric impact does not (pitch stays < 1e-6 rad). Over 2 s:
-    # 4.2e-3 rad / 3.9 mm [9.1e-3 rad / 8.4 mm] without torso actuator, 0.85e-3 rad / 1.2 mm
-    # [1.7e-3 rad / 2.5 mm] with it.
+    # 4.2e-3 - 9.1e-3 rad / 3.9 - 8.4 mm without torso actuator, 0.85e-3 - 1.7e-3 rad / 1.2 - 2.5 mm with it.
     assert div["pitch_rad"].max() < 0.02 and div["x_m"].max() < 0.02
     assert np.abs(b.qpos[:, model_lib.QPOS_JOINTS.start]).max() < 1e-5
     # Contact timing: touchdown of both feet within 2 ms, then both agree the feet stay loaded.
@@ -154,15 +154,15 @@ def test_falling_over():
     k = termination_index([a, b])
     ends = [termination_index([t]) for t in (a, b)]
     # The robot tips over its toes and reaches the termination (height 0.8 m or |pitch| 0.98 rad) in both,
-    # measured 0.866 s [0.863 s] (MuJoCo, foot solref 0.005 [0.02]) vs 0.871 s (Bullet); 20 ms allowed.
+    # measured 0.863 - 0.866 s (MuJoCo) vs 0.871 s (Bullet); 20 ms allowed.
     assert all(e < n for e in ends) and abs(ends[0] - ends[1]) * s.mj_model.opt.timestep < 0.02
     div = compare.divergence(s.mj_model, truncate(a, k), truncate(b, k))
     # Until then: torso height within 2 cm, pitch within 0.03 rad, x within 1 cm, legs within 0.03 rad
-    # (measured 1.1e-2 m, 1.2e-2 rad, 1.9e-3 m, 1.4e-2 rad [1.4e-2, 1.6e-2, 2.5e-3, 1.9e-2], the largest
-    # at the end of the fall, after MuJoCo's toes start to bounce at ~0.63 s while Bullet's stay in contact).
+    # (measured 1.07 - 1.44 cm, 0.012 - 0.016 rad, 1.9 - 2.5 mm, 0.014 - 0.019 rad, the largest at the end of
+    # the fall, after MuJoCo's toes start to bounce at ~0.63 s while Bullet's stay in contact).
     assert div["height_m"].max() < 0.02 and div["pitch_rad"].max() < 0.03
     assert div["x_m"].max() < 0.01 and div["joints_max_rad"].max() < 0.03
-    # Before the bouncing (first 0.6 s) the gap is a few mm / mrad (1.1 mm / 2.6e-3 rad [1.7 mm / 3.6e-3]).
+    # Before the bouncing (first 0.6 s) the gap is a few mm / mrad (1.1 - 1.7 mm / 2.6e-3 - 3.6e-3 rad).
     j = int(0.6 / s.mj_model.opt.timestep)
     assert div["height_m"][:j].max() < 3e-3 and div["pitch_rad"][:j].max() < 6e-3
 

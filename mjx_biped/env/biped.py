@@ -160,6 +160,26 @@ class BipedEnv(Env):
         return q[0], q[1], q[2], dq[0] / period
 
     # ------------------------------------------------------------------ reset
+    def check_episode_params(self, speed_mps=None, ramp_rad=None, terrain_id=None, terrain_amplitude_m=None):
+        """Validate concrete (numpy) per-environment reset arguments before a vmapped reset, which cannot
+        raise on traced values. Raises ValueError naming the bad value."""
+        if speed_mps is not None and (np.any(np.asarray(speed_mps) < 0) or np.any(np.asarray(speed_mps) > 3)):
+            raise ValueError(f"speed_mps {speed_mps} outside [0, 3] m/s")
+        if ramp_rad is not None:
+            if self.config.terrain == "noisy" and np.any(np.asarray(ramp_rad) != 0):
+                raise ValueError(f"ramp_rad {ramp_rad} must be 0 on terrain='noisy'")
+            terrain_lib.check_ramp_deg(np.rad2deg(np.asarray(ramp_rad)), "ramp_rad (in deg)")
+        if terrain_id is not None:
+            n = 0 if self._terrain_table is None else self._terrain_table.shape[0]
+            tid = np.asarray(terrain_id)
+            if n == 0 or np.any(tid < 0) or np.any(tid >= n) or not np.issubdtype(tid.dtype, np.integer):
+                raise ValueError(f"terrain_id {terrain_id}: expected integers in [0, {n}) (terrain='noisy' only)")
+        if terrain_amplitude_m is not None:
+            lo, hi = terrain_lib.AMPLITUDE_RANGE_M
+            a = np.asarray(terrain_amplitude_m)
+            if np.any(a < lo) or np.any(a > hi):
+                raise ValueError(f"terrain_amplitude_m {terrain_amplitude_m} outside [{lo}, {hi}] m")
+
     def initial_phase(self, rng, period_s):
         """RSI phase (cycles): uniform over the cycle, or over the first ``rsi_window_s`` seconds of it;
         0 (right foot strike) with RSI off."""

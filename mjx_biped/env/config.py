@@ -71,7 +71,7 @@ class EnvConfig:
     episode_length_s: float = 3.0            # authors' training length; truncation after this
     reward_preset: str = "paper"
     speed_range_mps: Optional[tuple] = None  # commanded speed ~ U(range) per episode (preset)
-    ramp_range_deg: tuple = (-5.0, 5.0)      # ramp ~ U(range) per episode (plane terrain only)
+    ramp_range_deg: Optional[tuple] = None   # ramp ~ U(range) per episode; default (-5, 5) plane, (0, 0) noisy
     terrain: str = "plane"                   # "plane" (flat / ramps) | "noisy" (height field NP0/NP1)
     noisy_realisation: str = "NP0"         # default noisy plane at reset (terrain="noisy"), overridable per env
     noisy_resolution_m: float = 0.5
@@ -109,6 +109,8 @@ class EnvConfig:
     def __post_init__(self):
         if self.reward_preset not in REWARD_PRESETS:
             raise ValueError(f"reward_preset={self.reward_preset!r} is not one of {REWARD_PRESETS}")
+        if self.ramp_range_deg is None:
+            object.__setattr__(self, "ramp_range_deg", (0.0, 0.0) if self.terrain == "noisy" else (-5.0, 5.0))
         for k, v in _PRESET_VALUES[self.reward_preset].items():
             if getattr(self, k) is None:
                 object.__setattr__(self, k, v)

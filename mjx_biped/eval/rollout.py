@@ -1,6 +1,6 @@
 """Batched, jitted evaluation rollouts: every trial of a demo in one vmapped batch.
 
-``Rollout(env, policy)`` compiles two functions for a (environment, network architecture) pair:
+``Rollout(env, policy)`` compiles, for one (environment, network architecture) pair:
   reset(keys[B], speed_profile[B, K], ramp[B], terrain_id[B], amplitude[B]) -> State   (vmapped env.reset)
   segment(params, normalizer, state, carry, first[B]) -> (state, carry, records[S, B])  (lax.scan over S steps)
 Policy parameters are arguments (not constants), so checkpoints of one architecture share the compiled code.

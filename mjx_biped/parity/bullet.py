@@ -16,9 +16,9 @@ Set-up choices (each one makes Bullet integrate the same equations as MuJoCo whe
     force as MuJoCo's actuator on its root hinge; "none": that joint is left passive.
   * ground: a static plane through the origin, lateral friction 1.0 (Bullet multiplies frictions: foot
     0.65 x 1.0), tilted about y like ``terrain.floor_quat`` for a ramp.
-What is not the same, and is measured by ``compare``: the contact model (Bullet's rigid LCP contacts with
-ERP / split-impulse penetration recovery vs MuJoCo's soft convex contacts), the joint-limit model, and
-the solver iterations.
+What is not the same, and is measured by ``compare``: the contact model (Bullet's rigid contacts solved
+as an LCP with position-error correction vs MuJoCo's soft convex contacts), the joint-limit model (rigid
+vs soft), and the solvers. PyBullet's solver settings stay at its defaults (as the authors ran it).
 """
 
 from __future__ import annotations

@@ -101,7 +101,7 @@ class EnvMirror:
         """The jitted part of the env's step that follows the physics: phase, reference, info, observation,
         termination (the env's own functions, traced once)."""
         import jax
-        import jax.numpy as jnp
+
         from mjx_biped.env import rewards as rew
         from mjx_biped.gait import reference as ref_lib
 
