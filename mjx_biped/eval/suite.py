@@ -3,8 +3,8 @@
 For each policy: its training environment config (``env_overrides`` of its checkpoint) with the evaluation's
 terrain, commands and durations replacing the training distributions; one environment per terrain kind
 ("plane": flat and ramps, with the tracking demo's command knots; "noisy": the height-field planes) and one
-compiled ``Rollout`` per (environment, network architecture). All demos on one environment are padded to one
-batch size so they share one compilation.
+compiled ``Rollout`` per (environment, network architecture). Demos on one environment are padded to shared
+batch sizes (``batch_sizes``) so they share compilations.
 
 Outputs under ``out/<policy slug>/``: ``<demo>.npz`` (the summary arrays) and ``results.json`` (scalars,
 timings, the policy's source and config, the environment configs used).
@@ -62,6 +62,25 @@ def env_config_for(policy, terrain: str, demo_list) -> "EnvConfig":
                          f"this EnvConfig: {e}") from e
 
 
+SHARE_ALL_UP_TO = 64
+
+
+def batch_sizes(demo_list, max_batch=None) -> dict[str, int]:
+    """Batch (slot count) per demo. Demos on one environment share batch sizes so they share compilations:
+    up to ``SHARE_ALL_UP_TO`` trials (CPU-sized grids, where a compilation costs more than padding) all take
+    the largest; otherwise the demos with at least a quarter of the largest size take the largest, and the
+    small ones (tracking, joints, videos) the largest among them - padding a 1-trial demo to thousands of
+    slots would cost far more GPU time (the step cost grows with the batch) than one more compilation."""
+    out = {}
+    for terrain in dict.fromkeys(d.terrain for d in demo_list):
+        sizes = {d.name: min(d.size, max_batch or d.size) for d in demo_list if d.terrain == terrain}
+        big = max(sizes.values())
+        small = {n: v for n, v in sizes.items() if big > SHARE_ALL_UP_TO and 4 * v < big}
+        for n in sizes:
+            out[n] = max(small.values()) if n in small else big
+    return out
+
+
 class Evaluator:
     """Caches environments and compiled rollouts across policies."""
 
@@ -93,11 +112,10 @@ class Evaluator:
         results, meta = {}, {"policy": policy.label, "group": policy.group, "source": policy.source,
                              "train_config": policy.config.to_dict(), "timings_s": {}, "grid_sizes": {},
                              "env_configs": {}}
-        batch_for = {}
-        for d in self.demos:
-            batch_for[d.terrain] = max(batch_for.get(d.terrain, 0), min(d.size, cfg.max_batch or d.size))
+        batch_for = batch_sizes(self.demos, cfg.max_batch) if cfg.share_batch else \
+            {d.name: min(d.size, cfg.max_batch or d.size) for d in self.demos}
         envs = {}
-        for terrain in batch_for:
+        for terrain in dict.fromkeys(d.terrain for d in self.demos):
             ecfg = env_config_for(policy, terrain, self.demos)
             envs[terrain] = self.env(ecfg)
             meta["env_configs"][terrain] = ecfg.to_dict()
@@ -105,8 +123,7 @@ class Evaluator:
             env_key, env = envs[d.terrain]
             ro = self.rollout(env_key, env, policy)
             bar = _bar(f"{policy.label[:28]} | {d.name}", cfg.progress)
-            batch = batch_for[d.terrain] if cfg.share_batch else None
-            traces = ro.run(d, policy, seed=cfg.seed, batch=batch, max_batch=cfg.max_batch,
+            traces = ro.run(d, policy, seed=cfg.seed, batch=batch_for[d.name], max_batch=cfg.max_batch,
                             progress=bar, early_stop=cfg.early_stop)
             if bar is not None:
                 bar.close()
