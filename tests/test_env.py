@@ -203,6 +203,9 @@ def test_speed_torque_and_total_by_hand():
     # paper: -100 enters through r_alive; authors: the step's reward is -100
     assert float(R.total(terms, 0.0, jnp.bool_(True), CFG_A)) == -100.0
     assert float(R.total(terms, 0.0, jnp.bool_(True), CFG)) == pytest.approx(r_im + r_gait, rel=1e-5)
+    # the PPO baseline: imitation terms are not rewarded
+    baseline = dataclasses.replace(CFG, imitation_reward=False)
+    assert float(R.total(terms, jnp.float32(0.0), jnp.bool_(False), baseline)) == pytest.approx(r_gait, rel=1e-5)
 
 
 # ---------------------------------------------------------------- reset (RSI), ramps, steps
@@ -298,6 +301,24 @@ def test_terminations_and_truncation(plane):
     alive = np.asarray(s3.metrics["terminated"]) == 0
     np.testing.assert_array_equal(np.asarray(s3.info["truncation"])[alive], 1.0)
     np.testing.assert_array_equal(np.asarray(s3.info["truncation"])[~alive], 0.0)
+
+
+def test_no_reference_ablation_zeros_reference_in_observation(plane):
+    _, reset, _ = plane
+    noref = BipedEnv(generator=GEN, reference_in_observation=False, imitation_reward=False)
+    keys = jax.random.split(jax.random.PRNGKey(3), N)
+    speeds, ramps = jnp.linspace(0.5, 1.5, N), jnp.zeros(N)
+    obs_ref = reset(keys, speeds, ramps).obs[0]
+    obs = jax.jit(jax.vmap(noref.reset))(keys, speeds, ramps).obs[0]
+    ref_parts = ("q_ref", "q_ref_next", "q_ref_next10", "qdot_ref")
+    for name in ref_parts:
+        np.testing.assert_array_equal(obs[OBS_SLICES[name]], 0.0)
+        assert float(jnp.abs(obs_ref[OBS_SLICES[name]]).max()) > 0  # the reference itself is not zero
+    other = [n for n, _ in OBS_LAYOUT if n not in ref_parts]
+    for name in other:
+        np.testing.assert_allclose(obs[OBS_SLICES[name]], obs_ref[OBS_SLICES[name]], atol=1e-6)
+    with pytest.raises(ValueError, match="reference_in_observation"):
+        EnvConfig(reference_in_observation="no")
 
 
 def test_rsi_switch_window_and_speed_profile():

@@ -10,8 +10,6 @@ from __future__ import annotations
 import math
 import os
 
-os.environ.setdefault("MUJOCO_GL", "osmesa")          # offscreen rendering on CPU (package libosmesa6)
-os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
 
 import numpy as np
 import pytest

@@ -397,14 +397,7 @@ def test_cli_trains_and_resumes_toy(tmp_path, capsys, monkeypatch):
 
 
 # ------------------------------------------------------------------------ presets vs the real env config
-ENV_FIELDS_MISSING = {"ppo_baseline", "noref"}  # need EnvConfig.imitation_reward / reference_in_observation
-
-
-@pytest.mark.parametrize("name", [n for n in configs.CONFIGS if n not in ENV_FIELDS_MISSING] + [
-    pytest.param(n, marks=pytest.mark.xfail(strict=True, raises=ConfigError,
-                                            reason="the biped EnvConfig has no imitation_reward / "
-                                                   "reference_in_observation field yet"))
-    for n in sorted(ENV_FIELDS_MISSING)])
+@pytest.mark.parametrize("name", list(configs.CONFIGS))
 def test_every_preset_sets_real_biped_env_fields(name):
     """Each configuration's environment switches are fields of mjx_biped.env.config.EnvConfig and valid."""
     from mjx_biped.env.config import EnvConfig

@@ -334,6 +334,8 @@ class BipedEnv(Env):
 
     def _observation(self, data, info, q_prev, q_ref_tuple):
         q_ref, q_ref1, q_ref10, qd_ref = q_ref_tuple
+        if not self.config.reference_in_observation:  # the no-reference ablation: same layout, zeros
+            q_ref, q_ref1, q_ref10, qd_ref = (jnp.zeros_like(x) for x in (q_ref, q_ref1, q_ref10, qd_ref))
         q7, qd7 = data.qpos[model_lib.QPOS_JOINTS], data.qvel[model_lib.QPOS_JOINTS]
         return obs_lib.build(info["speed_cmd_mps"], info["ramp_rad"], data.qvel[model_lib.ROOT_X], q_prev, q7,
                              q_ref, q_ref1, q_ref10, info["action_prev"], qd7, qd_ref)

@@ -85,6 +85,8 @@ class EnvConfig:
     command_knot_dt_s: float = 1.0           # ... every this many seconds, linearly interpolated
     # reward (paper's equations; see the module docstring for the preset differences)
     imitation_decay_alpha: float = 0.0       # w_imitation = 1 - alpha p, w_gait = 1 + alpha p; alpha in [0, 1)
+    imitation_reward: bool = True            # False: the PPO baseline (imitation terms logged, not rewarded)
+    reference_in_observation: bool = True    # False: reference components of the observation are zeros
     imitation_pos_weights: tuple = (0.75, 0.75, 0.25)   # hip, knee, ankle
     imitation_vel_weights: Optional[tuple] = None       # hip, knee, ankle (preset)
     imitation_pos_exp_scale: float = 5.0
@@ -170,6 +172,9 @@ class EnvConfig:
             fail("command_knots", self.command_knots, "an integer >= 1")
         if not self.command_knot_dt_s > 0:
             fail("command_knot_dt_s", self.command_knot_dt_s, "> 0 s")
+        for name in ("imitation_reward", "reference_in_observation", "rsi"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                fail(name, getattr(self, name), "True or False")
         if not 0.0 <= self.imitation_decay_alpha < 1.0:
             fail("imitation_decay_alpha", self.imitation_decay_alpha, "a value in [0, 1)")
         for name in ("imitation_pos_weights", "imitation_vel_weights"):
