@@ -36,10 +36,9 @@ def terrain_model(torso_actuation="world", ramp_deg=0.0, plane=None, resolution_
     from mjx_biped import terrain as terrain_lib
     if plane is None:
         terrain_lib.check_ramp_deg(ramp_deg)
-        m = model_lib.load_model(torso_actuation)
-        fid = model_lib.ModelIndex.of(m).floor_geom
-        m.geom_quat[fid] = np.asarray(terrain_lib.floor_quat(np.deg2rad(ramp_deg)))
-        return m
+        # compiled with the tilt: editing geom_quat of a compiled model is ignored by MuJoCo C's kinematics
+        # (the floor has geom_sameframe set), so the floor would render flat
+        return model_lib.load_model(torso_actuation, ramp_rad=float(np.deg2rad(ramp_deg)))
     m = model_lib.load_model(torso_actuation, terrain_lib.HFIELD)
     seed = terrain_lib.REALISATIONS[plane]
     model_lib.set_hfield_heights(m, terrain_lib.noisy_plane_profile(seed, resolution_m, amplitude_m))
