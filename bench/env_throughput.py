@@ -18,7 +18,6 @@ import argparse
 import time
 
 import jax
-import jax.numpy as jnp
 from mujoco import mjx
 
 from mjx_biped.env import BipedEnv

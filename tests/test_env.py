@@ -10,33 +10,14 @@ import numpy as np
 import pytest
 from mujoco import mjx
 
-from mjx_biped import ASSETS_DIR
 from mjx_biped import model as M
 from mjx_biped import terrain as T
 from mjx_biped.env import BipedEnv, EnvConfig, OBS_LAYOUT, OBS_SIZE, OBS_SLICES
 from mjx_biped.env import rewards as R
-from mjx_biped.gait import fourier, reference
-from mjx_biped.gait.generator import GeneratorConfig, Standardiser
+from mjx_biped.gait import reference
 
 
-def _generator():
-    """The shipped generator; until it exists, a TEST-ONLY stand-in: an untrained (zero-output) network whose
-    output statistics decode to the mean normative cycle near 1.2 m/s with a 1.1 s period, so every code path
-    of the reference API runs on a plausible gait."""
-    if reference.DEFAULT_GENERATOR.is_file():
-        return reference.load_default()
-    z = np.load(ASSETS_DIR / "gait" / "normative_corpus.npz")
-    cyc = z["cycles_rad"][np.abs(z["speed_mps"] - 1.2) < 0.2].mean(0)
-    feats = np.asarray(fourier.to_features(fourier.encode(cyc)), np.float32)
-    cfg = GeneratorConfig(hidden_layers=1, width=8)
-    module = reference.Generator(params={}, stats=None, config=cfg).module
-    params = jax.tree.map(jnp.zeros_like, module.init(jax.random.PRNGKey(0), jnp.zeros((3,)))["params"])
-    stats = Standardiser(feature_mean=feats, feature_sd=np.ones_like(feats), log_period_mean=math.log(1.1),
-                         log_period_sd=0.1, joint_sd_rad=np.ones(6, np.float32))
-    return reference.Generator(params=params, stats=stats, config=cfg, metadata={"test_only_standin": True})
-
-
-GEN = _generator()
+GEN = reference.load_default()  # the shipped generator
 N = 8
 
 
@@ -90,9 +71,7 @@ def test_presets_resolve_and_explicit_values_win():
     assert p.n_substeps == 10 and p.episode_steps == 300
 
 
-def test_generator_sanity_if_shipped():
-    if not reference.DEFAULT_GENERATOR.is_file():
-        pytest.skip("assets/gait/generator.msgpack not shipped yet; the env tests use a test-only stand-in")
+def test_shipped_generator_period_is_plausible():
     assert 0.5 < float(reference.period_s(GEN, 1.2, jnp.array([0.94, 0.94]))) < 2.0
 
 

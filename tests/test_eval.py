@@ -8,7 +8,6 @@ rollout each, tiny grids, short horizons.
 from __future__ import annotations
 
 import math
-import os
 
 
 import numpy as np

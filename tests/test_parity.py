@@ -224,8 +224,6 @@ def test_ramp_ground_matches_the_tilted_floor(ramp_deg):
     assert m.geom_quat[model_lib.ModelIndex.of(m).floor_geom].tolist() == [1.0, 0.0, 0.0, 0.0]  # caller's model untouched
 
 
-@pytest.mark.skipif(not __import__("os").environ.get("MJX_BIPED_PARITY_MJX"),
-                    reason="MJX compiles mjx.step for ~100 s on 2 CPU cores; set MJX_BIPED_PARITY_MJX=1")
 def test_mjx_matches_mujoco_c_without_contact():
     """MJX (float32) vs MuJoCo C on the free swing: float32 round-off only (measured 1.1e-6 rad)."""
     from mjx_biped.parity.mujoco_twin import mjx_rollout
@@ -236,8 +234,6 @@ def test_mjx_matches_mujoco_c_without_contact():
     assert compare.divergence(s.mj_model, a, mjx_tr)["joints_max_rad"].max() < 1e-4
 
 
-@pytest.mark.skipif(not __import__("os").environ.get("MJX_BIPED_PARITY_MJX"),
-                    reason="builds and jits the MJX environment (minutes on 2 CPU cores); set MJX_BIPED_PARITY_MJX=1")
 def test_env_mirror_reproduces_the_environment_step():
     """EnvMirror on MuJoCo C vs the MJX environment itself, same scripted policy, 20 control steps (0.2 s) from
     the same reset: the observations (the env's own builder on the twin's state) agree to float32 / solver

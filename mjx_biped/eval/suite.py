@@ -44,7 +44,7 @@ def slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("_") or "policy"
 
 
-def env_config_for(policy, terrain: str, demo_list) -> "EnvConfig":
+def env_config_for(policy, terrain: str, demo_list):
     from mjx_biped.env.config import EnvConfig
     on = [d for d in demo_list if d.terrain == terrain]
     knots = 1

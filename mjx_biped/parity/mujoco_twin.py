@@ -95,7 +95,6 @@ def _foot_force_decoder(mj_model: mujoco.MjModel, d0):
     each foot's contacts (the environment's decoding, ``BipedEnv.foot_contacts``). ``d0``: any MJX data of
     the model (the contact list's layout is static)."""
     import jax.numpy as jnp
-    from mujoco import mjx
 
     if mj_model.opt.cone != mujoco.mjtCone.mjCONE_PYRAMIDAL or np.any(mj_model.geom_condim[mj_model.geom_contype > 0] != 3):
         raise ValueError("the foot-force decoding expects condim-3 contacts with the pyramidal cone")

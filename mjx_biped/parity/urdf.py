@@ -182,5 +182,5 @@ def urdf_from_model(m: mujoco.MjModel, robot_name: str = "biped") -> UrdfModel:
     dofs = [jt.dof for jt in joints]
     if dofs != list(range(m.nv)):
         raise ValueError(f"URDF joint order gives dofs {dofs}, expected 0..{m.nv - 1}")
-    text = "\n".join([f'<?xml version="1.0"?>', f'<robot name="{robot_name}">', *links, *joints_xml, '</robot>', ""])
+    text = "\n".join(['<?xml version="1.0"?>', f'<robot name="{robot_name}">', *links, *joints_xml, '</robot>', ""])
     return UrdfModel(text=text, joints=tuple(joints), body_links=body_links, link_friction=link_friction)
