@@ -165,6 +165,22 @@ def _label(group, members):
     return group if len(members) == 1 else f"{group} (mean +- SD, {len(members)} seeds)"
 
 
+def _finish_single(fig, ax, path, xlabel, ylabel, title):
+    """Label the one axis, add legend and grid, save the figure and close it."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    _save(fig, path)
+
+
+def _save(fig, path, dpi=120):
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    _plt().close(fig)
+
+
 def fig_velocity(all_results, path):
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.5, 5))
@@ -184,14 +200,8 @@ def fig_velocity(all_results, path):
     ax.plot(xs, xs, "k--", lw=1, label="y = x")
     ax.fill_between(xs, xs * (1 - M.SPEED_BAND), xs * (1 + M.SPEED_BAND), color="gray", alpha=0.15,
                     label="+-10 %")
-    ax.set_xlabel("commanded speed (m/s)")
-    ax.set_ylabel("realised speed (m/s)")
-    ax.set_title("Velocity comparison (flat ground; fallen trials excluded)")
-    ax.legend(fontsize=7)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _finish_single(fig, ax, path, "commanded speed (m/s)", "realised speed (m/s)",
+                   "Velocity comparison (flat ground; fallen trials excluded)")
 
 
 def fig_rotation(all_results, path):
@@ -206,15 +216,9 @@ def fig_rotation(all_results, path):
             ax.fill_between(a[0]["ramp_deg"], mean - stack.std(0), mean + stack.std(0), color=line.get_color(),
                             alpha=0.2)
     ax.axvspan(-5, 5, color="green", alpha=0.07, label="training ramps (+-5 deg)")
-    ax.set_xlabel("ramp angle (deg, + = uphill)")
-    ax.set_ylabel("success rate (over speeds and trials)")
     ax.set_ylim(-0.05, 1.05)
-    ax.set_title("Rotation demo")
-    ax.legend(fontsize=7)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _finish_single(fig, ax, path, "ramp angle (deg, + = uphill)", "success rate (over speeds and trials)",
+                   "Rotation demo")
 
 
 def fig_noisy_range(all_results, plane, path):
@@ -247,9 +251,7 @@ def fig_noisy_range(all_results, plane, path):
     axes[0].set_ylabel(f"average max range (m, capped at {M.RANGE_CAP_M:g})")
     axes[0].legend(fontsize=6)
     fig.suptitle(f"Noisy plane {plane}: average maximum range before failure")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path, dpi=110)
 
 
 def fig_noisy_planes(path, amplitude_m=0.10):
@@ -265,9 +267,7 @@ def fig_noisy_planes(path, amplitude_m=0.10):
         ax.grid(alpha=0.3)
     np.atleast_1d(axes)[0].set_ylabel("height (cm)")
     np.atleast_1d(axes)[0].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path, dpi=110)
 
 
 def fig_tracking(all_results, path):
@@ -289,14 +289,7 @@ def fig_tracking(all_results, path):
                 ax.axvline(t[int(f)], color="r", lw=0.8, alpha=0.5)
         ax.plot(t, np.nanmean(v, 0) if v.shape[0] > 1 else v[0], lw=1.2,
                 label=f"{label} (actual, 1 s moving average)")
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("forward speed (m/s)")
-    ax.set_title("Velocity tracking (red lines: falls)")
-    ax.legend(fontsize=7)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _finish_single(fig, ax, path, "time (s)", "forward speed (m/s)", "Velocity tracking (red lines: falls)")
 
 
 def gait_data_at(speed_mps=1.2, n_cycles=5):
@@ -355,9 +348,7 @@ def fig_joints(all_results, path):
     axes[7].legend(handles, labels, fontsize=7, loc="center")
     fig.suptitle(f"Joint trajectories at {speed:g} m/s (flat ground, after the warm-up); phase 0 = right foot "
                  f"strike of the reference")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    _save(fig, path, dpi=100)
 
 
 def write_figures(all_results: dict, out_dir) -> list[Path]:
