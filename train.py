@@ -133,7 +133,8 @@ def main(argv=None) -> int:
           f"({p.samples_per_update // p.minibatch_size} per epoch x {p.num_epochs} epochs); "
           f"devices {[str(d) for d in jax.devices()]}; run dir {run_dir}")
     trainer.train(cfg, run_dir, resume=bool(args.resume), num_updates=args.max_updates)
-    print(f"done: {run_dir}")
+    from mjx_biped.ppo.curves import plot_curves
+    print(f"done: {run_dir} (training curve {plot_curves(run_dir)})")
     return 0
 
 

@@ -20,6 +20,7 @@ case "${1:-}" in
         --checkpoint-every 10 ) > "$OUT/train_$config.log" 2>&1 || true
     tail -30 "$OUT/train_$config.log"
     python3 -m mjx_biped.ppo.policy export "$run" "$OUT/$config" 2>&1 | tail -3
+    python3 -m mjx_biped.ppo.curves "$run" || true
     rm -rf "$run/checkpoints"   # the full training state holds every environment (~80 MB): too big to bring back
     ;;
   eval)

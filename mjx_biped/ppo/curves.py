@@ -1,0 +1,70 @@
+"""Training curves (PNG) from a run's ``metrics.csv``.
+
+    python -m mjx_biped.ppo.curves RUN_DIR [--out RUN_DIR/training_curve.png]
+
+Panels against environment steps: episode reward, episode length (control steps), speed error (m/s), and the
+per-step reward terms ``step/reward/<term>``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+from pathlib import Path
+
+import numpy as np
+
+PANELS = (("episode/reward", "episode reward"), ("episode/length", "episode length (10 ms steps)"),
+          ("episode/speed_error_mps", "speed error |v - v*| (m/s)"))
+
+
+def read_metrics(run_dir) -> dict[str, np.ndarray]:
+    path = Path(run_dir) / "metrics.csv"
+    if not path.is_file():
+        raise FileNotFoundError(f"{str(path)!r} does not exist (expected a training run directory)")
+    with path.open() as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        raise ValueError(f"{str(path)!r} has no rows")
+    return {k: np.array([float(r[k]) if r[k] not in ("", None) else np.nan for r in rows]) for k in rows[0]}
+
+
+def plot_curves(run_dir, out=None, title=None) -> Path:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    m = read_metrics(run_dir)
+    x = m["env_steps"] / 1e6
+    fig, axes = plt.subplots(1, len(PANELS) + 1, figsize=(4.2 * (len(PANELS) + 1), 3.6))
+    for ax, (key, label) in zip(axes, PANELS):
+        if key in m:
+            ax.plot(x, m[key], lw=1.2)
+        ax.set_ylabel(label)
+    terms = sorted(k for k in m if k.startswith("step/reward/"))
+    for k in terms:
+        axes[-1].plot(x, m[k], lw=1.0, label=k.removeprefix("step/reward/"))
+    axes[-1].set_ylabel("reward term per step")
+    if terms:
+        axes[-1].legend(fontsize=6, ncol=2)
+    for ax in axes:
+        ax.set_xlabel("environment steps (millions)")
+        ax.grid(alpha=0.3)
+    fig.suptitle(title or f"training curve: {Path(run_dir).name}", fontsize=10)
+    fig.tight_layout()
+    out = Path(out) if out else Path(run_dir) / "training_curve.png"
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("run_dir", type=Path)
+    p.add_argument("--out", type=Path)
+    p.add_argument("--title")
+    args = p.parse_args(argv)
+    print(f"wrote {plot_curves(args.run_dir, args.out, args.title)}")
+
+
+if __name__ == "__main__":
+    main()

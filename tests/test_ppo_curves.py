@@ -1,0 +1,25 @@
+"""Training-curve plot from a metrics CSV in the trainer's format."""
+
+import csv
+
+import numpy as np
+import pytest
+
+from mjx_biped.ppo import curves
+
+
+def test_curves_from_metrics_csv(tmp_path):
+    keys = ["update", "env_steps", "episode/reward", "episode/length", "episode/speed_error_mps",
+            "step/reward/alive", "step/reward/torque"]
+    with (tmp_path / "metrics.csv").open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(keys)
+        for i in range(1, 6):
+            w.writerow([i, 5120 * i, -100 + 10 * i, 30 * i, 1.0 / i, 0.1 * i, ""])
+    m = curves.read_metrics(tmp_path)
+    np.testing.assert_array_equal(m["env_steps"], 5120 * np.arange(1, 6))
+    assert np.isnan(m["step/reward/torque"]).all()  # empty cells read as NaN
+    out = curves.plot_curves(tmp_path)
+    assert out.is_file() and out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(FileNotFoundError, match="metrics.csv"):
+        curves.read_metrics(tmp_path / "nope")
