@@ -3,9 +3,9 @@ torso-actuation modes, 2 s each, rendered to MP4 (MuJoCo offscreen; MUJOCO_GL=eg
 
     python scripts/env_rollouts.py [--out docs/media/env_rollouts] [--steps 200]
 
-The reference-PD controller is a check that the model can follow the gait, not a walking controller: a 100 Hz
-joint PD towards the generator's reference (torso towards upright), gains limited by the 1 kg foot's
-stability at 100 Hz, no balance feedback. Prints and writes (summary.md) how long each rollout stayed up.
+The reference-PD controller (``mjx_biped.parity.envloop.ReferencePD``) is a check that the model can follow
+the gait, not a walking controller: a 100 Hz joint PD towards the generator's reference (torso towards
+upright with the world torque), no balance feedback. Prints and writes (summary.md) how long each rollout stayed up.
 """
 
 from __future__ import annotations
@@ -26,32 +26,21 @@ import numpy as np  # noqa: E402
 
 from mjx_biped import model as model_lib  # noqa: E402
 from mjx_biped import terrain as terrain_lib  # noqa: E402
-from mjx_biped.env import OBS_SLICES, BipedEnv  # noqa: E402
-from mjx_biped.env.observation import ANGLE_SCALE, JOINT_VEL_SCALE  # noqa: E402
+from mjx_biped.env import BipedEnv  # noqa: E402
 from mjx_biped.eval.video import write_walk  # noqa: E402
+from mjx_biped.parity.envloop import ReferencePD  # noqa: E402
 from mjx_biped.provenance import write_run_info  # noqa: E402
 
-# PD gains in JOINT_NAMES order (N m / rad, N m s / rad)
-KP = jnp.array([1000.0, 800.0, 500.0, 30.0, 800.0, 500.0, 30.0])
-KD = jnp.array([100.0, 60.0, 30.0, 0.8, 60.0, 30.0, 0.8])
 CASES = {  # name -> (ramp_deg, noisy plane or None)
     "flat": (0.0, None), "ramp10": (10.0, None), "NP0": (0.0, ("NP0", 0.5, 0.05)), "NP1": (0.0, ("NP1", 0.5, 0.05)),
 }
-
-
-def pd_action(obs, actuated):
-    q = obs[OBS_SLICES["q"]] / ANGLE_SCALE
-    qd = obs[OBS_SLICES["qdot"]] / JOINT_VEL_SCALE
-    q_ref = jnp.concatenate([jnp.zeros(1), obs[OBS_SLICES["q_ref"]] / ANGLE_SCALE])
-    qd_ref = jnp.concatenate([jnp.zeros(1), obs[OBS_SLICES["qdot_ref"]] / JOINT_VEL_SCALE])
-    tau = KP * (q_ref - q) + KD * (qd_ref - qd)
-    return jnp.clip(tau / jnp.asarray(model_lib.MAX_TORQUE_NM), -1.0, 1.0)[actuated]
 
 
 def rollouts(torso_actuation: str, terrain: str, names, steps: int, speed_mps: float):
     kw = dict(ramp_range_deg=(0.0, 0.0)) if terrain == "noisy" else {}
     env = BipedEnv(torso_actuation=torso_actuation, terrain=terrain, **kw)
     actuated = np.array(model_lib.actuated_joints(torso_actuation))
+    reference_pd = ReferencePD(env)
     n = 2 * len(names)                       # each case with the PD, then with random actions
     use_pd = jnp.array([True] * len(names) + [False] * len(names))
     ramps = jnp.deg2rad(jnp.array([CASES[c][0] for c in names] * 2))
@@ -64,7 +53,7 @@ def rollouts(torso_actuation: str, terrain: str, names, steps: int, speed_mps: f
 
     def act(s, key, pd):
         rand = jax.random.uniform(key, (actuated.size,), minval=-1.0, maxval=1.0)
-        return jnp.where(pd, pd_action(s.obs, actuated), rand)
+        return jnp.where(pd, reference_pd(s.obs), rand)
 
     @jax.jit
     def run(state, key):

@@ -50,13 +50,15 @@ class ReferencePD:
         self.actuated = np.asarray(model_lib.actuated_joints(cfg.torso_actuation))
         self.max_tau = np.asarray(cfg.max_torque_nm)[self.actuated]
 
-    def __call__(self, obs) -> np.ndarray:
-        o, S = np.asarray(obs, float), self._obs.OBS_SLICES
-        q = o[S["q"]] / float(self._obs.ANGLE_SCALE)
+    def __call__(self, obs):
+        """The action for one observation ``[55]`` (jnp: jittable and vmappable; numpy in, array out)."""
+        import jax.numpy as jnp
+        o, S = jnp.asarray(obs), self._obs.OBS_SLICES
+        q = o[S["q"]] / self._obs.ANGLE_SCALE
         qd = o[S["qdot"]] / self._obs.JOINT_VEL_SCALE
-        target = np.concatenate([[0.0], o[S["q_ref"]] / float(self._obs.ANGLE_SCALE)])
+        target = jnp.concatenate([jnp.zeros(1, o.dtype), o[S["q_ref"]] / self._obs.ANGLE_SCALE])
         tau = self.kp * (target - q) - self.kd * qd
-        return np.clip(tau[self.actuated] / self.max_tau, -1.0, 1.0)
+        return jnp.clip(tau[self.actuated] / self.max_tau, -1.0, 1.0)
 
 
 @dataclasses.dataclass
