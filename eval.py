@@ -31,8 +31,8 @@ def parse_args(argv=None):
     p.add_argument("--untrained", nargs="+", metavar="CONFIG",
                    help="evaluate freshly initialised (untrained) policies of these configurations instead "
                         "(a smoke test of the pipeline; labelled 'untrained' everywhere)")
-    p.add_argument("--demos", default=",".join(("velocity", "rotation", "noisy", "tracking", "joints", "videos")),
-                   help="comma-separated demos (default: all): velocity, rotation, noisy, tracking, joints, videos")
+    p.add_argument("--demos", default=",".join(("velocity", "rotation", "noisy", "tracking", "joints", "videos", "walk")),
+                   help="comma-separated demos (default: all): velocity, rotation, noisy, tracking, joints, videos, walk")
     p.add_argument("--out", default="results/eval", help="output directory (default: results/eval)")
     p.add_argument("--trials", type=int, default=None, help="trials per grid cell (default: each demo's own)")
     p.add_argument("--quick", action="store_true", help="small grids and short episodes (minutes on a CPU)")

@@ -17,6 +17,9 @@ Grids (``full`` = the Table-1 evaluation; ``quick`` = a CPU smoke grid of the sa
             2.0, back down to 0.4 m/s (20 s, knots every 1 s, linear in between).
   joints    flat, 1.2 m/s, 5 trials, 8 s: joint angles against the gait phase after a 2 s warm-up.
   videos    one walk per terrain kind at 1.0 m/s (flat, ramp +5 deg, NP0 gamma 0.5 m amplitude 5 cm), 10 s.
+  walk      the shipped policy's acceptance test (not a paper demo): flat, commanded 0.4..1.6 m/s (13) x 8 trials,
+            until 10 m or 40 s. Passes when >= 90 % of trials reach 10 m without falling and the mean over those
+            trials of |v - v*| is <= 0.15 m/s (v: mean speed from the 1 s warm-up to the 10 m mark).
 
 Trials differ only by their reset: the environment draws the reference start phase per trial from the
 policy's training config (RSI: uniform over the configured window; without RSI every trial starts at phase 0
@@ -219,15 +222,44 @@ def _joints(demo: Demo, tr, dt):
                        "q_sd_rad": sd, "speed_mps": demo.axis("speed_mps")}}
 
 
+WALK_GOAL_M = M.GOAL_M             # acceptance test: 10 m ...
+WALK_MIN_SUCCESS = 0.90          # ... in >= 90 % of trials ...
+WALK_MAX_SPEED_ERROR_MPS = 0.15  # ... with mean |v - v*| <= 0.15 m/s
+
+
+def _walk(demo: Demo, tr, dt):
+    n, w = demo.n_steps(dt), int(round(demo.warmup_s / dt))
+    x, term = tr["x_m"], tr["terminated"]
+    ok = M.goal_success(x, term, n, WALK_GOAL_M)
+    g = np.minimum(M.goal_step(x, WALK_GOAL_M), n)
+    idx = np.arange(x.shape[0])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        v = np.where(ok & (g > w), (x[idx, g] - x[idx, w]) / ((g - w) * dt), np.nan)
+    cmd = demo.cell_values()["speed_mps"]
+    err = np.abs(v - cmd)
+    mean_err = float(np.nanmean(err)) if ok.any() else float("nan")
+    cell, n_cells = demo.cells_index()
+    mean, _, count = M.group_mean(np.nan_to_num(v), ok, cell, n_cells)
+    success = float(ok.mean())
+    passed = bool(success >= WALK_MIN_SUCCESS and mean_err <= WALK_MAX_SPEED_ERROR_MPS)
+    return {"scalars": {"walk_success": success, "walk_mean_abs_speed_error_mps": mean_err,
+                        "walk_pass": passed, "walk_min_success": WALK_MIN_SUCCESS,
+                        "walk_max_speed_error_mps": WALK_MAX_SPEED_ERROR_MPS},
+            "arrays": {"speed_cmd_mps": demo.axis("speed_mps"), "speed_realised_mps": mean,
+                       "success_vs_speed": ok.reshape(demo.shape).mean(axis=-1),
+                       "trial_speed_mps": v.reshape(demo.shape), "trial_success": ok.reshape(demo.shape),
+                       "n_reached": count}}
+
+
 def _videos(demo: Demo, tr, dt):
     return {"scalars": {}, "arrays": {"qpos": tr["qpos"], "fall_step": M.fall_step(tr["terminated"])}}
 
 
 SUMMARISERS: dict[str, Callable] = {"velocity": _velocity, "rotation": _rotation, "noisy": _noisy,
                                     "tracking": _tracking, "joints": _joints, "videos_plane": _videos,
-                                    "videos_noisy": _videos}
+                                    "videos_noisy": _videos, "walk": _walk}
 
-DEMOS = ("velocity", "rotation", "noisy", "tracking", "joints", "videos")
+DEMOS = ("velocity", "rotation", "noisy", "tracking", "joints", "videos", "walk")
 TABLE_DEMOS = ("velocity", "rotation", "noisy")
 
 
@@ -284,6 +316,11 @@ def make_demos(names=DEMOS, quick: bool = False, trials: int | None = None) -> l
                                                       ("amplitude_m", np.array([0.05])),
                                                       ("speed_mps", np.array([1.0])), _trials(1)),
                             duration_s=d, keep=("qpos",), description="walk for the video: noisy plane"))
+        elif name == "walk":
+            speeds = np.array([0.4, 1.0, 1.6]) if quick else np.round(np.arange(0.4, 1.65, 0.1), 2)
+            out.append(Demo("walk", "plane", (("speed_mps", speeds), tr(1 if quick else 8)),
+                            duration_s=40.0, warmup_s=1.0, stop_on_goal=True,
+                            description="acceptance test: flat, 0.4-1.6 m/s, reach 10 m without falling"))
     return out
 
 
