@@ -140,6 +140,33 @@ def test_metric_input_errors():
         M.rotation_success(np.zeros((2, 11)), np.zeros((2, 12)), 5)
 
 
+
+def test_walk_acceptance_test_on_hand_made_trials():
+    (d,) = D.make_demos(("walk",))
+    assert d.shape == (13, 8) and d.duration_s == 40.0 and d.stop_on_goal
+    np.testing.assert_allclose(d.axis("speed_mps")[[0, -1]], [0.4, 1.6])
+    T = d.n_steps(DT)
+    cmd = d.cell_values()["speed_mps"]
+    # every trial walks at 1.1 x its command after a 1 s warm-up at half the command, except trial 0 of
+    # every cell, which falls at 5 s: success 7/8 = 0.875 (< 0.90 -> fail) and |v - v*| = 0.1 v* on the others
+    v = np.where(np.arange(T)[None] < 100, 0.5 * cmd[:, None], 1.1 * cmd[:, None])
+    x = np.concatenate([np.zeros((d.size, 1)), np.cumsum(v * DT, axis=1)], axis=1)
+    term = np.zeros_like(x)
+    term[0::8, 500:] = 1.0
+    r = D._walk(d, {"x_m": x, "terminated": term}, DT)["scalars"]
+    assert r["walk_success"] == pytest.approx(7 / 8)
+    assert r["walk_mean_abs_speed_error_mps"] == pytest.approx(0.1 * cmd[cmd > 0].reshape(13, 8)[:, 1:].mean(),
+                                                               rel=1e-3)
+    assert r["walk_pass"] is False
+    term[:] = 0.0                                   # nobody falls: 100 %, mean error 0.1 x 1.0 m/s = 0.1 -> pass
+    r = D._walk(d, {"x_m": x, "terminated": term}, DT)["scalars"]
+    assert r["walk_success"] == 1.0 and r["walk_mean_abs_speed_error_mps"] == pytest.approx(0.1, rel=1e-3)
+    assert r["walk_pass"] is True
+    # 0.4 m/s x 1.1 = 0.44 m/s needs 23.7 s for 10 m (inside 40 s); at half speed nobody at 0.4 m/s arrives
+    slow = np.concatenate([np.zeros((d.size, 1)), np.cumsum(0.5 * v * DT, axis=1)], axis=1)
+    r = D._walk(d, {"x_m": slow, "terminated": term}, DT)
+    assert r["arrays"]["success_vs_speed"][0] == 0.0 and r["arrays"]["success_vs_speed"][-1] == 1.0
+
 # ----------------------------------------------------------------------------------- grids
 def test_full_grids_have_the_paper_sizes():
     g = {d.name: d for d in D.make_demos()}

@@ -139,9 +139,25 @@ def write_table1(all_results: dict, out_dir) -> tuple[Path, Path]:
     md += ["", "Rows in *italics* are the paper's published values (paper.tex, Table 1), not measurements of "
                "this project. \"(beats paper)\" marks our values better than the paper's row for the same "
                "configuration. Metric definitions: `mjx_biped/eval/metrics.py`."]
+    md += walk_section(all_results)
     md_path = out_dir / "table1.md"
     md_path.write_text("\n".join(md) + "\n")
     return md_path, csv_path
+
+
+def walk_section(all_results: dict) -> list[str]:
+    """Markdown lines of the walk acceptance test (``demos._walk``) for the policies that ran it."""
+    rows = [(label, res["walk"]["scalars"]) for label, res in all_results.items() if "walk" in res]
+    if not rows:
+        return []
+    s0 = rows[0][1]
+    out = ["", f"Walk test (flat, 0.4-1.6 m/s, 10 m without falling): pass = success >= "
+               f"{s0['walk_min_success']:.0%} and mean |v - v*| <= {s0['walk_max_speed_error_mps']} m/s.", "",
+           "| Policy | reached 10 m | mean abs(v - v*) (m/s) | pass |", "|---|---:|---:|---|"]
+    for label, s in rows:
+        out.append(f"| {label} | {s['walk_success']:.3f} | {_fmt(s['walk_mean_abs_speed_error_mps'])} | "
+                   f"{'PASS' if s['walk_pass'] else 'FAIL'} |")
+    return out
 
 
 # ------------------------------------------------------------------------------------------ figures
@@ -351,13 +367,39 @@ def fig_joints(all_results, path):
     _save(fig, path, dpi=100)
 
 
+def fig_walk(all_results, path):
+    plt = _plt()
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.5))
+    for group, members in _groups(all_results, "walk").items():
+        arrs = [m["walk"]["arrays"] for m in members]
+        cmd = arrs[0]["speed_cmd_mps"]
+        succ = np.mean([x["success_vs_speed"] for x in arrs], axis=0)
+        with np.errstate(invalid="ignore"):
+            real = np.nanmean(np.stack([np.where(x["n_reached"] > 0, x["speed_realised_mps"], np.nan)
+                                        for x in arrs]), axis=0)
+        a1.plot(cmd, succ, "o-", ms=3, label=_label(group, members))
+        a2.plot(cmd, real, "o-", ms=3, label=_label(group, members))
+    a1.axhline(members[0]["walk"]["scalars"]["walk_min_success"], color="k", ls="--", lw=1, label="target")
+    xs = np.linspace(0.35, 1.65, 10)
+    a2.plot(xs, xs, "k--", lw=1, label="y = x")
+    a1.set(xlabel="commanded speed (m/s)", ylabel="fraction of trials reaching 10 m", ylim=(-0.05, 1.05),
+           title="Walk test: reach 10 m without falling")
+    a2.set(xlabel="commanded speed (m/s)", ylabel="mean speed to 10 m (m/s)",
+           title="Walk test: speed (successful trials)")
+    for ax in (a1, a2):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    _save(fig, path)
+
+
 def write_figures(all_results: dict, out_dir) -> list[Path]:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     made = []
     have = lambda d: any(d in r for r in all_results.values())
     jobs = [("velocity", "velocity.png", fig_velocity), ("rotation", "rotation.png", fig_rotation),
-            ("tracking", "tracking.png", fig_tracking), ("joints", "joints.png", fig_joints)]
+            ("tracking", "tracking.png", fig_tracking), ("joints", "joints.png", fig_joints),
+            ("walk", "walk.png", fig_walk)]
     for demo, name, fn in jobs:
         if have(demo):
             fn(all_results, out_dir / name)
