@@ -323,9 +323,12 @@ def test_tiny_grid_every_cell_evaluated(evaluated):
     assert len({sizes[d.name]["batch"] for d in ev.demos if d.terrain == "plane"}) == 1
     # the table and figures build from these results
     out = evaluated["root"] / "report"
-    R.write_table1({"tiny": res}, out)
+    assert res["walk"]["arrays"]["trial_success"].shape == by["walk"].shape
+    assert not res["walk"]["scalars"]["walk_pass"]            # 1.5 s (shortened) cannot cover 10 m
+    md, _ = R.write_table1({"tiny": res}, out)
+    assert "| tiny | 0.000 |" in md.read_text()
     figs = R.write_figures({"tiny": res}, out / "figures")
-    assert len(figs) == 7 and all(f.stat().st_size > 0 for f in figs)
+    assert len(figs) == 8 and all(f.stat().st_size > 0 for f in figs)
     from mjx_biped.eval import suite
     back = suite.load_results(evaluated["root"] / "out")
     np.testing.assert_array_equal(back["noisy"]["arrays"]["trial_range_m"], n["trial_range_m"])
