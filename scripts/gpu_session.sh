@@ -33,15 +33,20 @@ case "$mode" in
     python3 -m mjx_biped.ppo.policy export "$run" "$OUT/$config" 2>&1 | grep -v warp | tail -2
     python3 -m mjx_biped.ppo.curves "$run" 2>&1 | grep -v warp | tail -1
     rm -rf "$run/checkpoints" "$run/tb"   # full training state (~80 MB with every env): too big to bring back
-    python3 eval.py --checkpoint "$OUT/$config" --demos walk --out "$OUT/walk_$config" --no-progress 2>&1 \
-      | grep -v warp | grep "walk:\|error" | tee "$OUT/walk_$config.txt"
+    python3 eval.py --checkpoint "$OUT/$config" --demos walk --out "$OUT/walk_$config" --no-progress \
+      > "$OUT/walk_$config.log" 2>&1
+    grep -v warp "$OUT/walk_$config.log" | tail -8
+    # the device tool brings back a limited number of files: one archive per training run
+    tar czf "$OUT/train_$config.tgz" -C "$OUT" "$config" "run_$config" "walk_$config" && \
+      rm -rf "${OUT:?}/$config" "${OUT:?}/run_$config" "${OUT:?}/walk_$config"
     ;;
   bench-train)
     timeout 300 python3 bench/train_throughput.py --config "${1:-config1}" --json "$OUT/train_throughput.json" 2>&1 \
       | grep -v warp | tee "$OUT/train_throughput.txt"
     ;;
   eval)
-    ( time python3 eval.py --checkpoint "$@" --out /tmp/eval --no-progress ) > "$OUT/eval.log" 2>&1
+    ( time timeout "${EVAL_TIMEOUT:-550}" python3 eval.py --checkpoint "$@" --out /tmp/eval --no-progress ) \
+      > "$OUT/eval.log" 2>&1
     grep -v warp "$OUT/eval.log" | tail -30
     tar czf "$OUT/eval.tgz" -C /tmp eval
     ;;
