@@ -36,6 +36,7 @@ case "$mode" in
     python3 eval.py --checkpoint "$OUT/$config" --demos walk --out "$OUT/walk_$config" --no-progress \
       > "$OUT/walk_$config.log" 2>&1
     grep -v warp "$OUT/walk_$config.log" | tail -8
+    rm -rf "/tmp/ckpt_$config" && cp -r "$OUT/$config" "/tmp/ckpt_$config"   # for a later eval step: /tmp/ckpt_CONFIG
     # the device tool brings back a limited number of files: one archive per training run
     tar czf "$OUT/train_$config.tgz" -C "$OUT" "$config" "run_$config" "walk_$config" && \
       rm -rf "${OUT:?}/$config" "${OUT:?}/run_$config" "${OUT:?}/walk_$config"
