@@ -204,7 +204,8 @@ def test_batch_sizes_share_compilations_without_padding_tiny_demos_to_thousands(
     from mjx_biped.eval.suite import batch_sizes
     full = batch_sizes(D.make_demos())
     assert full["noisy"] == 4800 and full["rotation"] == 930
-    assert full["videos_noisy"] == 1 and full["tracking"] == full["joints"] == full["velocity"] == 205
+    assert full["videos_noisy"] == 1 and full["tracking"] == full["joints"] == full["videos_plane"] == 5
+    assert full["velocity"] == 205 and full["walk"] == 104      # own sizes: not padded to the largest small one
     quick = batch_sizes(D.make_demos(quick=True))             # CPU-sized: one batch per environment
     assert len({quick[n] for n in ("velocity", "rotation", "tracking", "joints", "videos_plane")}) == 1
     assert set(batch_sizes(D.make_demos(quick=True), max_batch=2).values()) == {2}

@@ -68,16 +68,18 @@ SHARE_ALL_UP_TO = 64
 def batch_sizes(demo_list, max_batch=None) -> dict[str, int]:
     """Batch (slot count) per demo. Demos on one environment share batch sizes so they share compilations:
     up to ``SHARE_ALL_UP_TO`` trials (CPU-sized grids, where a compilation costs more than padding) all take
-    the largest; otherwise the demos with at least a quarter of the largest size take the largest, and the
-    small ones (tracking, joints, videos) the largest among them - padding a 1-trial demo to thousands of
-    slots would cost far more GPU time (the step cost grows with the batch) than one more compilation."""
+    the largest; otherwise the demos with at least a quarter of the largest size take the largest, the tiny
+    ones (at most ``SHARE_ALL_UP_TO`` trials: tracking, joints, videos) the largest among the tiny ones, and
+    the rest their own size - padding a demo to many times its size costs more steps (the step cost grows
+    with the batch, on a CPU linearly) than one more compilation."""
     out = {}
     for terrain in dict.fromkeys(d.terrain for d in demo_list):
         sizes = {d.name: min(d.size, max_batch or d.size) for d in demo_list if d.terrain == terrain}
         big = max(sizes.values())
         small = {n: v for n, v in sizes.items() if big > SHARE_ALL_UP_TO and 4 * v < big}
-        for n in sizes:
-            out[n] = max(small.values()) if n in small else big
+        tiny = {n: v for n, v in small.items() if v <= SHARE_ALL_UP_TO}
+        for n, v in sizes.items():
+            out[n] = (max(tiny.values()) if n in tiny else v) if n in small else big
     return out
 
 
