@@ -20,7 +20,9 @@ fall, the goal or the time limit).
 Recorded per step (after the step): ``x_m``, ``terminated`` (env metrics), ``speed_cmd_mps``, ``phase``
 (env info), ``qpos`` (MJX state); index 0 of every trace is the state after the reset. The environment keeps
 stepping after a fall (there is no auto-reset); its ``done`` / truncation flags are ignored.
-The random key of trial i is ``fold_in(PRNGKey(seed), i)``: results do not depend on batching or padding.
+The random key of trial i is ``fold_in(PRNGKey(seed), i)``: results do not depend on batching or padding,
+except through float32 round-off, which XLA's batched kernels make batch-size dependent and which walking
+dynamics amplify (measured on CPU, trained policy: velocity MSE 0.05694 with 205 slots, 0.05689 with 310).
 """
 
 from __future__ import annotations
