@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import csv
 import math
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -374,7 +375,8 @@ def fig_walk(all_results, path):
         arrs = [m["walk"]["arrays"] for m in members]
         cmd = arrs[0]["speed_cmd_mps"]
         succ = np.mean([x["success_vs_speed"] for x in arrs], axis=0)
-        with np.errstate(invalid="ignore"):
+        with warnings.catch_warnings():                   # speeds no trial reached 10 m at: NaN
+            warnings.simplefilter("ignore", RuntimeWarning)
             real = np.nanmean(np.stack([np.where(x["n_reached"] > 0, x["speed_realised_mps"], np.nan)
                                         for x in arrs]), axis=0)
         a1.plot(cmd, succ, "o-", ms=3, label=_label(group, members))
