@@ -79,7 +79,12 @@ def batch_sizes(demo_list, max_batch=None) -> dict[str, int]:
         small = {n: v for n, v in sizes.items() if big > SHARE_ALL_UP_TO and 4 * v < big}
         tiny = {n: v for n, v in small.items() if v <= SHARE_ALL_UP_TO}
         for n, v in sizes.items():
-            out[n] = (max(tiny.values()) if n in tiny else v) if n in small else big
+            if n in tiny:
+                out[n] = max(tiny.values())
+            elif n in small:
+                out[n] = v
+            else:
+                out[n] = big
     return out
 
 
