@@ -2,8 +2,9 @@
 # The GPU work of the project as steps that chain inside one device call (each call is limited to 10 minutes).
 # Run from the repository root on the offline CUDA machine, with `.whl/` carried (../shared/device/README.md):
 #   bash scripts/gpu_session.sh bench-env                 # env throughput table, 1024 / 8192 / 32768 envs
-#   bash scripts/gpu_session.sh train CONFIG [ARGS...]    # train.py --preset gpu (15 M steps) for CONFIG, export
-#                                                         # its policy-only checkpoint to $OUT/CONFIG, walk test
+#   bash scripts/gpu_session.sh train CONFIG [ARGS...]    # train.py --preset $PRESET (default gpu) for CONFIG, export
+#                                                         # its policy-only checkpoint, walk test, all in
+#                                                         # $OUT/train_$TAG.tgz (TAG defaults to CONFIG)
 #   bash scripts/gpu_session.sh bench-train [CONFIG]      # bench/train_throughput.py (15 M steps, env rate beside)
 #   bash scripts/gpu_session.sh eval CKPT...              # the full evaluation grid of exported checkpoints
 # Everything is written under $OUT (the device tool brings it back). TRAIN_TIMEOUT (s, default 400) bounds a
@@ -26,20 +27,21 @@ case "$mode" in
     ;;
   train)
     config=${1:-config1}; shift || true
-    run="$OUT/run_$config"
+    tag=${TAG:-$config}   # names the outputs, so several runs of one configuration can share a call
+    run="$OUT/run_$tag"
     ( time timeout "${TRAIN_TIMEOUT:-400}" python3 train.py --config "$config" --preset "${PRESET:-gpu}" \
-        --run-dir "$run" --seed 0 --checkpoint-every 10 "$@" ) > "$OUT/train_$config.log" 2>&1
-    grep -v warp "$OUT/train_$config.log" | tail -12
-    python3 -m mjx_biped.ppo.policy export "$run" "$OUT/$config" 2>&1 | grep -v warp | tail -2
+        --run-dir "$run" --seed 0 --checkpoint-every 10 "$@" ) > "$OUT/train_$tag.log" 2>&1
+    grep -v warp "$OUT/train_$tag.log" | tail -12
+    python3 -m mjx_biped.ppo.policy export "$run" "$OUT/$tag" 2>&1 | grep -v warp | tail -2
     python3 -m mjx_biped.ppo.curves "$run" 2>&1 | grep -v warp | tail -1
     rm -rf "$run/checkpoints" "$run/tb"   # full training state (~80 MB with every env): too big to bring back
-    python3 eval.py --checkpoint "$OUT/$config" --demos walk --out "$OUT/walk_$config" --no-progress \
-      > "$OUT/walk_$config.log" 2>&1
-    grep -v warp "$OUT/walk_$config.log" | tail -8
-    rm -rf "/tmp/ckpt_$config" && cp -r "$OUT/$config" "/tmp/ckpt_$config"   # for a later eval step: /tmp/ckpt_CONFIG
+    python3 eval.py --checkpoint "$OUT/$tag" --demos walk --out "$OUT/walk_$tag" --no-progress \
+      > "$OUT/walk_$tag.log" 2>&1
+    grep -v warp "$OUT/walk_$tag.log" | tail -8
+    rm -rf "/tmp/ckpt_$tag" && cp -r "$OUT/$tag" "/tmp/ckpt_$tag"   # for a later eval step: /tmp/ckpt_TAG
     # the device tool brings back a limited number of files: one archive per training run
-    tar czf "$OUT/train_$config.tgz" -C "$OUT" "$config" "run_$config" "walk_$config" && \
-      rm -rf "${OUT:?}/$config" "${OUT:?}/run_$config" "${OUT:?}/walk_$config"
+    tar czf "$OUT/train_$tag.tgz" -C "$OUT" "$tag" "run_$tag" "walk_$tag" && \
+      rm -rf "${OUT:?}/$tag" "${OUT:?}/run_$tag" "${OUT:?}/walk_$tag"
     ;;
   bench-train)
     timeout 300 python3 bench/train_throughput.py --config "${1:-config1}" --json "$OUT/train_throughput.json" 2>&1 \
