@@ -6,6 +6,7 @@
 #                                                         # its policy-only checkpoint, walk test, all in
 #                                                         # $OUT/train_$TAG.tgz (TAG defaults to CONFIG)
 #   bash scripts/gpu_session.sh bench-train [CONFIG]      # bench/train_throughput.py (15 M steps, env rate beside)
+#   bash scripts/gpu_session.sh best                      # the TAG of this call's runs whose walk test did best
 #   bash scripts/gpu_session.sh eval CKPT...              # the full evaluation grid of exported checkpoints
 # Everything is written under $OUT (the device tool brings it back). TRAIN_TIMEOUT (s, default 400) bounds a
 # training run; on timeout the latest checkpoint is exported (the log says how far it got).
@@ -38,6 +39,7 @@ case "$mode" in
     python3 eval.py --checkpoint "$OUT/$tag" --demos walk --out "$OUT/walk_$tag" --no-progress \
       > "$OUT/walk_$tag.log" 2>&1
     grep -v warp "$OUT/walk_$tag.log" | tail -8
+    cp "$(find "$OUT/walk_$tag" -name results.json | head -1)" "$OUT/walk_$tag.json" 2>/dev/null
     rm -rf "/tmp/ckpt_$tag" && cp -r "$OUT/$tag" "/tmp/ckpt_$tag"   # for a later eval step: /tmp/ckpt_TAG
     # the device tool brings back a limited number of files: one archive per training run
     tar czf "$OUT/train_$tag.tgz" -C "$OUT" "$tag" "run_$tag" "walk_$tag" && \
@@ -47,11 +49,23 @@ case "$mode" in
     timeout 300 python3 bench/train_throughput.py --config "${1:-config1}" --json "$OUT/train_throughput.json" 2>&1 \
       | grep -v warp | tee "$OUT/train_throughput.txt"
     ;;
-  eval)
-    ( time timeout "${EVAL_TIMEOUT:-550}" python3 eval.py --checkpoint "$@" --out /tmp/eval --no-progress ) \
+  best)   # prints the TAG whose walk test did best: passed first, then most trials at 10 m, then speed error
+    python3 - "$OUT" <<'PY'
+import json, math, pathlib, sys
+rows = []
+for f in pathlib.Path(sys.argv[1]).glob("walk_*.json"):
+    s = json.loads(f.read_text())["demos"]["walk"]["scalars"]
+    err = s["walk_mean_abs_speed_error_mps"]
+    rows.append((not s["walk_pass"], -s["walk_success"], err if math.isfinite(err) else 9.0, f.stem[5:]))
+print(sorted(rows)[0][3] if rows else "")
+PY
+    ;;
+  eval)   # EVAL_DEMOS (comma-separated) limits the demos; default eval.py's
+    ( time timeout "${EVAL_TIMEOUT:-550}" python3 eval.py --checkpoint "$@" --out /tmp/eval --no-progress \
+        ${EVAL_DEMOS:+--demos "$EVAL_DEMOS"} ) \
       > "$OUT/eval.log" 2>&1
     grep -v warp "$OUT/eval.log" | tail -30
     tar czf "$OUT/eval.tgz" -C /tmp eval
     ;;
-  *) echo "usage: $0 bench-env | train [CONFIG [ARGS]] | bench-train [CONFIG] | eval CKPT..." >&2; exit 2 ;;
+  *) echo "usage: $0 bench-env | train [CONFIG [ARGS]] | best | bench-train [CONFIG] | eval CKPT..." >&2; exit 2 ;;
 esac
