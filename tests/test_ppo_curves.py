@@ -23,3 +23,7 @@ def test_curves_from_metrics_csv(tmp_path):
     assert out.is_file() and out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with pytest.raises(FileNotFoundError, match="metrics.csv"):
         curves.read_metrics(tmp_path / "nope")
+    both = curves.plot_comparison([tmp_path, tmp_path], ["a", "b"], tmp_path / "cmp.png")
+    assert both.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(ValueError, match="one label per run"):
+        curves.plot_comparison([tmp_path, tmp_path], ["a"], tmp_path / "cmp.png")

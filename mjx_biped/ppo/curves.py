@@ -1,9 +1,11 @@
 """Training curves (PNG) from a run's ``metrics.csv``.
 
     python -m mjx_biped.ppo.curves RUN_DIR [--out RUN_DIR/training_curve.png]
+    python -m mjx_biped.ppo.curves RUN_A RUN_B ... --labels A B ... --out compare.png
 
-Panels against environment steps: episode reward, episode length (control steps), speed error (m/s), and the
-per-step reward terms ``step/reward/<term>``.
+One run: panels against environment steps of episode reward, episode length (control steps), speed error
+(m/s), and the per-step reward terms ``step/reward/<term>``. Several runs: the first three panels with one
+line per run (``plot_comparison``).
 """
 
 from __future__ import annotations
@@ -57,13 +59,47 @@ def plot_curves(run_dir, out=None, title=None) -> Path:
     return out
 
 
+def plot_comparison(run_dirs, labels, out, title=None) -> Path:
+    """Episode reward, length and speed error of several runs against environment steps, one line each."""
+    if len(labels) != len(run_dirs):
+        raise ValueError(f"{len(labels)} labels for {len(run_dirs)} runs: give one label per run")
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, len(PANELS), figsize=(4.4 * len(PANELS), 3.6))
+    for run_dir, label in zip(run_dirs, labels):
+        m = read_metrics(run_dir)
+        for ax, (key, _) in zip(axes, PANELS):
+            if key in m:
+                ax.plot(m["env_steps"] / 1e6, m[key], lw=1.2, label=label)
+    for ax, (_, ylabel) in zip(axes, PANELS):
+        ax.set_xlabel("environment steps (millions)")
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    out = Path(out)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("run_dir", type=Path)
-    p.add_argument("--out", type=Path)
+    p.add_argument("run_dirs", type=Path, nargs="+")
+    p.add_argument("--labels", nargs="+", help="one per run (several runs; default: the directory names)")
+    p.add_argument("--out", type=Path, help="required with several runs")
     p.add_argument("--title")
     args = p.parse_args(argv)
-    print(f"wrote {plot_curves(args.run_dir, args.out, args.title)}")
+    if len(args.run_dirs) == 1:
+        print(f"wrote {plot_curves(args.run_dirs[0], args.out, args.title)}")
+        return
+    if args.out is None:
+        p.error("--out is required when comparing several runs")
+    labels = args.labels or [d.name for d in args.run_dirs]
+    print(f"wrote {plot_comparison(args.run_dirs, labels, args.out, args.title)}")
 
 
 if __name__ == "__main__":
