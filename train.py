@@ -3,8 +3,10 @@
 Configurations (network + environment switches): config1 (MLP 256x256), config2 (LSTM 64 -> 256),
 config3 (LSTM 256 -> 256), decay025 / decay05 (imitation decay alpha 0.25 / 0.5), norsi (no reference state
 initialisation), ppo_baseline (no imitation reward, references observed), noref (no reference at all).
-Size presets: gpu (15 M steps, 8192 envs x 20 steps, minibatch 5120), gpu-paper (8192 x 16, minibatch 256),
-cpu-smoke (a couple of minutes on a CPU); auto (default) picks gpu on a GPU and cpu-smoke otherwise.
+Size presets: gpu-paper (15 M steps, 8192 envs x 16 steps, the paper's minibatch of 256), gpu (15 M steps,
+8192 x 20, minibatch 5120: faster, learns worse), cpu (6 M steps, 256 envs x 20, minibatch 256: the shipped
+CPU policy, about an hour on 2 cores), cpu-smoke (a couple of minutes on a CPU); auto (default) picks
+gpu-paper on a GPU and cpu-smoke otherwise.
 
 Every run directory gets config.json, run.json (config, seed, package versions, devices, git commit),
 metrics.csv, TensorBoard events under tb/, and orbax checkpoints under checkpoints/.
@@ -67,7 +69,7 @@ def build_config(args, backend: str):
 
     preset = args.preset or "auto"
     if preset == "auto":
-        preset = "gpu" if backend in ("gpu", "cuda", "rocm") else "cpu-smoke"
+        preset = "gpu-paper" if backend in ("gpu", "cuda", "rocm") else "cpu-smoke"
     ppo = {k: v for k, v in dict(num_envs=args.num_envs, unroll_length=args.unroll_length,
                                  minibatch_size=args.minibatch_size, num_epochs=args.epochs,
                                  total_env_steps=args.total_steps, episode_length=args.episode_length).items()

@@ -2,7 +2,7 @@
 # The GPU work of the project as steps that chain inside one device call (each call is limited to 10 minutes).
 # Run from the repository root on the offline CUDA machine, with `.whl/` carried (../shared/device/README.md):
 #   bash scripts/gpu_session.sh bench-env                 # env throughput table, 1024 / 8192 / 32768 envs
-#   bash scripts/gpu_session.sh train CONFIG [ARGS...]    # train.py --preset $PRESET (default gpu) for CONFIG, export
+#   bash scripts/gpu_session.sh train CONFIG [ARGS...]    # train.py --preset $PRESET (default gpu-paper) for CONFIG, export
 #                                                         # its policy-only checkpoint, walk test, all in
 #                                                         # $OUT/train_$TAG.tgz (TAG defaults to CONFIG)
 #   bash scripts/gpu_session.sh bench-train [CONFIG]      # bench/train_throughput.py (15 M steps, env rate beside)
@@ -30,7 +30,7 @@ case "$mode" in
     config=${1:-config1}; shift || true
     tag=${TAG:-$config}   # names the outputs, so several runs of one configuration can share a call
     run="$OUT/run_$tag"
-    ( time timeout "${TRAIN_TIMEOUT:-400}" python3 train.py --config "$config" --preset "${PRESET:-gpu}" \
+    ( time timeout "${TRAIN_TIMEOUT:-400}" python3 train.py --config "$config" --preset "${PRESET:-gpu-paper}" \
         --run-dir "$run" --seed 0 --checkpoint-every 10 "$@" ) > "$OUT/train_$tag.log" 2>&1
     grep -v warp "$OUT/train_$tag.log" | tail -12
     python3 -m mjx_biped.ppo.policy export "$run" "$OUT/$tag" 2>&1 | grep -v warp | tail -2

@@ -18,7 +18,7 @@ Rollout horizon mapping. The paper's horizon of 8192 steps is collected by one e
 ``num_epochs * samples_per_update / minibatch_size`` gradient steps. Over a whole run the number of gradient
 steps is ``num_epochs * total_env_steps / minibatch_size`` whatever the horizon, so ``minibatch_size = 256``
 gives the paper's total (5 x 15 M / 256 = 293 k gradient steps) and the paper's sample reuse (preset
-``gpu-paper``); the ``gpu`` preset keeps instead the paper's 32 minibatches per epoch, each of 5120
+``gpu-paper``, the default on a GPU); the ``gpu`` preset keeps instead the paper's 32 minibatches per epoch, each of 5120
 transitions (14.7 k gradient steps in all, 20x larger), for throughput.
 For the recurrent configurations a minibatch is made of whole ``unroll_length`` segments of single
 environments (truncated back-propagation through time over the unroll), so ``minibatch_size`` must be a
@@ -168,18 +168,27 @@ CONFIGS: dict[str, tuple[NetworkConfig, dict, str]] = {
 }
 
 # name -> PPOConfig field overrides (sizes only; hyper-parameters stay the paper's).
+# Measured (docs/training/README.md): at equal samples, the paper's minibatch of 256 learns far better than
+# larger minibatches (fewer gradient steps): on the CPU, 256 envs x 20, 3 M steps, minibatch 1280 ended at
+# episode reward 466 and walked at 0.1-0.3 m/s when asked for 0.4-0.8 m/s; minibatch 256 reached reward 776 by
+# 2.9 M steps and tracked 0.4-1.4 m/s within 0.08 m/s. So ``auto`` picks ``gpu-paper`` on a GPU.
 SIZE_PRESETS: dict[str, dict[str, Any]] = {
-    # The paper's 15 M steps on one GPU: 8192 envs x 20 steps = 163 840 samples / update (92 updates), in 32
-    # minibatches of 5120 per epoch -- the paper's 32 minibatches per epoch (8192 / 256), each 20x larger.
-    "gpu": dict(total_env_steps=15_000_000, num_envs=8192, unroll_length=20, minibatch_size=5120),
-    # The paper's minibatch of 256 transitions: the paper's number of gradient steps (5 x 15 M / 256 = 293 k)
-    # and sample reuse; 8192 envs x 16 steps (256 = 16 segments of 16 steps for the LSTMs), 115 updates.
+    # The paper's 15 M steps on one GPU with the paper's minibatch of 256 transitions: the paper's number of
+    # gradient steps (5 x 15 M / 256 = 293 k) and sample reuse; 8192 envs x 16 steps (256 = 16 segments of 16
+    # steps for the LSTMs), 115 updates.
     "gpu-paper": dict(total_env_steps=15_000_000, num_envs=8192, unroll_length=16, minibatch_size=256),
+    # Throughput-oriented: 8192 envs x 20 steps = 163 840 samples / update (92 updates) in 32 minibatches of
+    # 5120 per epoch (the paper's 32 minibatches per epoch, each 20x larger): 20x fewer gradient steps than the
+    # paper; measured on an H100 to learn too slowly for 15 M steps (docs/training/h100_config1_15M).
+    "gpu": dict(total_env_steps=15_000_000, num_envs=8192, unroll_length=20, minibatch_size=5120),
+    # The shipped CPU policy's recipe: 256 envs x 20 steps, the paper's minibatch, 6 M steps (about an hour on
+    # a 2-core CPU).
+    "cpu": dict(total_env_steps=6_000_000, num_envs=256, unroll_length=20, minibatch_size=256),
     # A run of a few minutes on a 2-core CPU (compilation included); it does not learn to walk.
     "cpu-smoke": dict(total_env_steps=40 * 32 * 16, num_envs=32, unroll_length=16, minibatch_size=128),
 }
 SIZE_PRESET_RUN = {"gpu": dict(checkpoint_every_updates=25), "gpu-paper": dict(checkpoint_every_updates=25),
-                   "cpu-smoke": dict(checkpoint_every_updates=10)}
+                   "cpu": dict(checkpoint_every_updates=20), "cpu-smoke": dict(checkpoint_every_updates=10)}
 
 
 def make_config(name: str = "config1", preset: str | None = None, env: str = "biped",
