@@ -169,9 +169,9 @@ CONFIGS: dict[str, tuple[NetworkConfig, dict, str]] = {
 
 # name -> PPOConfig field overrides (sizes only; hyper-parameters stay the paper's).
 # Measured (docs/training/README.md): at equal samples, the paper's minibatch of 256 learns far better than
-# larger minibatches (fewer gradient steps): on the CPU, 256 envs x 20, 3 M steps, minibatch 1280 ended at
-# episode reward 466 and walked at 0.1-0.3 m/s when asked for 0.4-0.8 m/s; minibatch 256 reached reward 776 by
-# 2.9 M steps and tracked 0.4-1.4 m/s within 0.08 m/s. So ``auto`` picks ``gpu-paper`` on a GPU.
+# larger minibatches (fewer gradient steps): on the CPU, 256 envs x 20, minibatch 1280 had episode reward 466
+# at 3 M steps and walked at 0.1-0.25 m/s when asked for 0.4-0.8 m/s; minibatch 256 had 801 at 3 M steps and
+# its 6 M-step policy passes the walk test (mean |v - v*| 0.022 m/s). So ``auto`` picks ``gpu-paper`` on a GPU.
 SIZE_PRESETS: dict[str, dict[str, Any]] = {
     # The paper's 15 M steps on one GPU with the paper's minibatch of 256 transitions: the paper's number of
     # gradient steps (5 x 15 M / 256 = 293 k) and sample reuse; 8192 envs x 16 steps (256 = 16 segments of 16
