@@ -36,10 +36,13 @@ case "$mode" in
     python3 -m mjx_biped.ppo.policy export "$run" "$OUT/$tag" 2>&1 | grep -v warp | tail -2
     python3 -m mjx_biped.ppo.curves "$run" 2>&1 | grep -v warp | tail -1
     rm -rf "$run/checkpoints" "$run/tb"   # full training state (~80 MB with every env): too big to bring back
-    python3 eval.py --checkpoint "$OUT/$tag" --demos walk --out "$OUT/walk_$tag" --no-progress \
-      > "$OUT/walk_$tag.log" 2>&1
-    grep -v warp "$OUT/walk_$tag.log" | tail -8
-    cp "$(find "$OUT/walk_$tag" -name results.json | head -1)" "$OUT/walk_$tag.json" 2>/dev/null
+    mkdir -p "$OUT/walk_$tag"
+    if [ "${WALK:-1}" != 0 ]; then   # WALK=0: no walk test here (run it where the archive goes)
+      python3 eval.py --checkpoint "$OUT/$tag" --demos walk --out "$OUT/walk_$tag" --no-progress \
+        > "$OUT/walk_$tag.log" 2>&1
+      grep -v warp "$OUT/walk_$tag.log" | tail -8
+      cp "$(find "$OUT/walk_$tag" -name results.json | head -1)" "$OUT/walk_$tag.json" 2>/dev/null
+    fi
     rm -rf "/tmp/ckpt_$tag" && cp -r "$OUT/$tag" "/tmp/ckpt_$tag"   # for a later eval step: /tmp/ckpt_TAG
     # the device tool brings back a limited number of files: one archive per training run
     tar czf "$OUT/train_$tag.tgz" -C "$OUT" "$tag" "run_$tag" "walk_$tag" && \
