@@ -396,6 +396,20 @@ def test_cli_trains_and_resumes_toy(tmp_path, capsys, monkeypatch):
         assert (d / f).is_file(), f
 
 
+def test_auto_preset_is_the_papers_minibatch_on_a_gpu():
+    """--preset auto: gpu-paper (minibatch 256) on a GPU backend, cpu-smoke otherwise; 'cpu' is the CPU recipe."""
+    sys.path.insert(0, str(ROOT))
+    import train as train_cli
+    args = train_cli.parse_args(["--config", "config1"])[1]
+    on_gpu, preset = train_cli.build_config(args, "gpu")
+    assert preset == "gpu-paper" and on_gpu.ppo == make_config("config1", preset="gpu-paper").ppo
+    assert on_gpu.ppo.minibatch_size == 256
+    on_cpu, preset = train_cli.build_config(args, "cpu")
+    assert preset == "cpu-smoke" and on_cpu.ppo == make_config("config1", preset="cpu-smoke").ppo
+    cpu = make_config("config1", preset="cpu").ppo
+    assert (cpu.num_envs, cpu.unroll_length, cpu.minibatch_size, cpu.total_env_steps) == (256, 20, 256, 6_000_000)
+
+
 # ------------------------------------------------------------------------ presets vs the real env config
 @pytest.mark.parametrize("name", list(configs.CONFIGS))
 def test_every_preset_sets_real_biped_env_fields(name):
