@@ -52,8 +52,12 @@ def plot_curves(run_dir, out=None, title=None) -> Path:
         ax.set_xlabel("environment steps (millions)")
         ax.grid(alpha=0.3)
     fig.suptitle(title or f"training curve: {Path(run_dir).name}", fontsize=10)
+    return _save(fig, Path(out) if out else Path(run_dir) / "training_curve.png")
+
+
+def _save(fig, out: Path) -> Path:
+    import matplotlib.pyplot as plt
     fig.tight_layout()
-    out = Path(out) if out else Path(run_dir) / "training_curve.png"
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return out
@@ -79,11 +83,7 @@ def plot_comparison(run_dirs, labels, out, title=None) -> Path:
     axes[0].legend(fontsize=7)
     if title:
         fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    out = Path(out)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return _save(fig, Path(out))
 
 
 def main(argv=None):
