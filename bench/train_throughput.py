@@ -1,26 +1,29 @@
 """Training throughput beside the environment's own step rate, at the same num_envs, in one run.
 
-    python bench/train_throughput.py --config config1 --num-envs 8192 --total-steps 15000000   # GPU
-    python bench/train_throughput.py --env toy --num-envs 256 --total-steps 200000            # CPU, quick
+    python bench/train_throughput.py                                   # GPU: config1, preset gpu-paper (15 M steps)
+    python bench/train_throughput.py --preset gpu --total-steps 3000000                 # another recipe, shorter
+    python bench/train_throughput.py --env toy --preset cpu-smoke --num-envs 256        # CPU, quick
 
 Prints, for the device it runs on:
   env only  : the wrapped, vmapped environment stepped with uniform random actions in [-1, 1] inside one
               jitted lax.scan of unroll_length steps (the same wrappers and per-update resets the trainer
               uses, no policy, no learning): compile time and steps/s after compilation;
   training  : train.py's trainer (rollout + GAE + SGD epochs, one jitted update) for --total-steps, no
-              checkpoints or files: wall time including compilation, time to the end of the first update,
-              and steps/s over the updates after the first;
+              checkpoints or files: wall time including compilation, split into imports, build (env and
+              networks, Python), time to the end of the first update (compilation) and the updates after it,
+              and steps/s over the updates after the first; "process" adds the Python start before main();
   and training steps/s as a fraction of env-only steps/s.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 import time
 from pathlib import Path
+
+T_PROCESS0 = time.perf_counter()
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
@@ -70,23 +73,26 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--config", default="config1")
     ap.add_argument("--env", default="biped")
-    ap.add_argument("--num-envs", type=int, default=8192)
-    ap.add_argument("--unroll-length", type=int, default=20)
-    ap.add_argument("--minibatch-size", type=int, default=5120)
-    ap.add_argument("--epochs", type=int, default=5)
-    ap.add_argument("--total-steps", type=int, default=15_000_000)
+    ap.add_argument("--preset", default="gpu-paper", help="train.py's size preset the run starts from")
+    ap.add_argument("--num-envs", type=int)
+    ap.add_argument("--unroll-length", type=int)
+    ap.add_argument("--minibatch-size", type=int)
+    ap.add_argument("--epochs", type=int)
+    ap.add_argument("--total-steps", type=int)
     ap.add_argument("--env-seconds", type=float, default=10.0, help="how long to time env-only stepping")
     ap.add_argument("--json", help="also write the numbers to this file")
     args = ap.parse_args(argv)
 
+    t_import = time.perf_counter()
     import jax
 
     from mjx_biped.ppo import configs, trainer
 
-    cfg = configs.make_config(args.config, env=args.env, checkpoint_every_updates=0, log_every_updates=10**9,
-                              ppo_overrides=dict(num_envs=args.num_envs, unroll_length=args.unroll_length,
-                                                 minibatch_size=args.minibatch_size, num_epochs=args.epochs,
-                                                 total_env_steps=args.total_steps))
+    over = {k: v for k, v in dict(num_envs=args.num_envs, unroll_length=args.unroll_length,
+                                  minibatch_size=args.minibatch_size, num_epochs=args.epochs,
+                                  total_env_steps=args.total_steps).items() if v is not None}
+    cfg = configs.make_config(args.config, preset=args.preset, env=args.env, checkpoint_every_updates=0,
+                              log_every_updates=10**9, ppo_overrides=over)
     configs.validate(cfg, len(jax.devices()))
     dev = jax.devices()[0]
     print(f"device: {dev.device_kind} x {len(jax.devices())} ({jax.default_backend()}), jax {jax.__version__}")
@@ -95,13 +101,17 @@ def main(argv=None):
           f"samples/update, minibatch {p.minibatch_size}, {p.num_epochs} epochs, {p.num_updates} updates")
 
     t0 = time.perf_counter()
-    _, _, hist = trainer.train(cfg, None, progress_line=False)
+    imports_s = t0 - t_import
+    tr = trainer.build(cfg)
+    build_s = time.perf_counter() - t0
+    _, _, hist = trainer.train(cfg, None, progress_line=False, trainer=tr)
     train_wall = time.perf_counter() - t0
-    first_update_wall = hist[0]["wall_s"]
+    first_update_wall = hist[0]["wall_s"] + build_s     # train()'s clock starts after build here
+    process_s = time.perf_counter() - T_PROCESS0
     rate_train = hist[-1]["steps_per_s"]
     steps = p.num_updates * p.samples_per_update
 
-    tr_env = trainer.build(dataclasses.replace(cfg))
+    tr_env = tr
     env_r = env_only_rate(tr_env, p.num_envs, p.unroll_length, args.env_seconds)
 
     print()
@@ -109,12 +119,16 @@ def main(argv=None):
     print(f"{'steps/s (after compile)':28s}{env_r['steps_per_s']:16,.0f}{rate_train:16,.0f}")
     print(f"{'compile / first update s':28s}{env_r['compile_s']:16.1f}{first_update_wall:16.1f}")
     print(f"{'training / env-only':28s}{'':16s}{rate_train / env_r['steps_per_s']:16.1%}")
-    print(f"training: {steps:,} steps in {train_wall:.1f} s wall including compilation "
+    print(f"training: {steps:,} steps in {train_wall:.1f} s wall including build and compilation "
           f"(final episode reward {hist[-1]['episode/reward']:.1f})")
+    print(f"  = build {build_s:.1f} s + to the end of update 1 {first_update_wall - build_s:.1f} s + "
+          f"{len(hist) - 1} more updates {train_wall - first_update_wall:.1f} s; imports before it {imports_s:.1f} s; "
+          f"process so far {process_s:.1f} s")
     res = dict(device=dev.device_kind, num_devices=len(jax.devices()), config=cfg.name, env=cfg.env,
                num_envs=p.num_envs, unroll_length=p.unroll_length, minibatch_size=p.minibatch_size,
                epochs=p.num_epochs, total_steps=steps, train_wall_s=train_wall,
-               train_first_update_s=first_update_wall, train_steps_per_s=rate_train,
+               train_first_update_s=first_update_wall, train_steps_per_s=rate_train, build_s=build_s,
+               imports_s=imports_s, process_to_train_end_s=process_s, preset=args.preset,
                env_steps_per_s=env_r["steps_per_s"], env_compile_s=env_r["compile_s"],
                ratio=rate_train / env_r["steps_per_s"])
     if args.json:

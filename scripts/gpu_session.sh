@@ -32,13 +32,20 @@ case "$mode" in
   train)
     config=${1:-config1}; shift || true
     tag=${TAG:-$config}   # names the outputs, so several runs of one configuration can share a call
-    run="$OUT/run_$tag"
-    ( time timeout "${TRAIN_TIMEOUT:-400}" python3 train.py --config "$config" --preset "${PRESET:-gpu-paper}" \
-        --run-dir "$run" --seed 0 --checkpoint-every 10 "$@" ) > "$OUT/train_$tag.log" 2>&1
+    # the run lives in /tmp/runs (kept while the machine stays warm): a run cut by TRAIN_TIMEOUT is resumed
+    # from its latest checkpoint by the same command in the next call
+    run="/tmp/runs/$tag"
+    if [ -d "$run/checkpoints" ]; then
+      targs=(--resume "$run"); echo "resuming $run"
+    else
+      targs=(--config "$config" --preset "${PRESET:-gpu-paper}" --run-dir "$run" --seed 0 --checkpoint-every 10 "$@")
+    fi
+    ( time timeout "${TRAIN_TIMEOUT:-400}" python3 train.py "${targs[@]}" ) >> "$OUT/train_$tag.log" 2>&1
     grep -v warp "$OUT/train_$tag.log" | tail -12
     python3 -m mjx_biped.ppo.policy export "$run" "$OUT/$tag" 2>&1 | grep -v warp | tail -2
     python3 -m mjx_biped.ppo.curves "$run" 2>&1 | grep -v warp | tail -1
-    rm -rf "$run/checkpoints" "$run/tb"   # full training state (~80 MB with every env): too big to bring back
+    # the full training state (~80 MB with every env) stays on the machine; the rest comes back
+    mkdir -p "$OUT/run_$tag" && tar -C "$run" --exclude=./checkpoints --exclude=./tb -cf - . | tar -C "$OUT/run_$tag" -xf -
     mkdir -p "$OUT/walk_$tag"
     if [ "${WALK:-1}" != 0 ]; then   # WALK=0: no walk test here (run it where the archive goes)
       python3 eval.py --checkpoint "$OUT/$tag" --demos walk --out "$OUT/walk_$tag" --no-progress \
@@ -52,8 +59,8 @@ case "$mode" in
       rm -rf "${OUT:?}/$tag" "${OUT:?}/run_$tag" "${OUT:?}/walk_$tag"
     ;;
   bench-train)
-    timeout 300 python3 bench/train_throughput.py --config "${1:-config1}" --json "$OUT/train_throughput.json" 2>&1 \
-      | grep -v warp | tee "$OUT/train_throughput.txt"
+    timeout "${BENCH_TIMEOUT:-300}" python3 bench/train_throughput.py --config "${1:-config1}" --json "$OUT/train_throughput${BENCH_TAG:-}.json" ${BENCH_ARGS:-} 2>&1 \
+      | grep -v warp | tee "$OUT/train_throughput${BENCH_TAG:-}.txt"
     ;;
   best)   # prints the TAG whose walk test did best: passed first, then most trials at 10 m, then speed error
     python3 - "$OUT" <<'PY'

@@ -16,6 +16,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
 import pytest
 from brax.training import types as brax_types
 from brax.training.acme import running_statistics, specs
@@ -304,6 +305,25 @@ def test_training_improves_the_toy_task(learned):
     assert hist[-1]["entropy_coef"] == pytest.approx(1e-4, rel=1e-5)
     assert hist[0]["learning_rate"] == pytest.approx(3e-4 - 2e-4 / cfg.ppo.num_updates, rel=1e-5)
     assert all(h["sgd_steps"] == cfg.ppo.num_epochs * 4 for h in hist)  # 1280 / 320 = 4 minibatches
+
+
+def test_kl_early_stop_keeps_the_parameters_of_the_last_allowed_step():
+    """target_kl tiny: the first minibatch (policy == behaviour, KL 0) updates, every later one is refused, so
+    one update equals one SGD step; with target_kl None all minibatches run."""
+    base = small_cfg("config1", total_env_steps=16 * 8, num_epochs=2)
+    stopped = dataclasses.replace(base, ppo=dataclasses.replace(base.ppo, target_kl=1e-12))
+    free = dataclasses.replace(base, ppo=dataclasses.replace(base.ppo, target_kl=None))
+    _, ts_s, h_s = trainer.train(stopped, None, progress_line=False)
+    _, ts_f, h_f = trainer.train(free, None, progress_line=False)
+    assert h_s[0]["sgd_steps"] == 1.0 and h_s[0]["kl_stopped"] == 1.0
+    assert h_f[0]["sgd_steps"] == 2 * 4 and h_f[0]["kl_stopped"] == 0.0      # 128 / 32 = 4 minibatches x 2
+    adam_counts = [int(x.count) for x in jax.tree.leaves(ts_s.opt_state.inner_state,
+                   is_leaf=lambda x: isinstance(x, optax.ScaleByAdamState)) if isinstance(x, optax.ScaleByAdamState)]
+    assert adam_counts == [1]                                              # Adam's step counter: one step
+    init = trainer.initial_state(trainer.build(stopped))
+    moved = lambda ts: max(float(np.max(np.abs(a - b))) for a, b in
+                           zip(jax.tree.leaves(ts.params), jax.tree.leaves(init.params)))
+    assert 0.0 < moved(ts_s) < moved(ts_f)
 
 
 def test_resume_equals_uninterrupted(tmp_path):

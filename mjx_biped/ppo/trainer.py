@@ -144,13 +144,17 @@ def build(cfg: TrainConfig, devices=None, env=None) -> Trainer:
     n_minibatches = samples // p.minibatch_size
     total = p.total_env_steps
 
+    # The initial environment state is a placeholder that is done everywhere: the first rollout step replaces
+    # every environment by the first update's reset state (the rollout's lazy reset), so that ``init`` compiles
+    # no environment code (on a GPU the environment is most of what there is to compile).
+    env_shape = jax.eval_shape(lambda k: env_w.reset(jax.random.split(k, n_local)), jax.random.PRNGKey(0))
+
     def init_local(key):
-        dev = jax.lax.axis_index(AXIS)
-        k_params, k_env, k_run = jax.random.split(key, 3)
+        k_params, k_run = jax.random.split(key)
         params = nets.init(k_params)
         normalizer = running_statistics.init_state(specs.Array((obs_size,), jnp.dtype("float32")))
-        env_state = env_w.reset(jax.lax.dynamic_slice_in_dim(jax.random.split(k_env, p.num_envs), dev * n_local,
-                                                             n_local, axis=0))
+        env_state = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), env_shape)
+        env_state = env_state.replace(done=jnp.ones_like(env_state.done))
         ts = TrainState(params=params, opt_state=optimizer.init(params), normalizer=normalizer,
                         env_state=env_state, carry=nets.initial_carry(n_local), key=k_run,
                         update=jnp.zeros((), jnp.int32))
@@ -192,15 +196,14 @@ def build(cfg: TrainConfig, devices=None, env=None) -> Trainer:
             if p.target_kl is not None:
                 stop = jnp.logical_or(stopped, metrics["approx_kl"] > 1.5 * p.target_kl)
 
-            def apply(_):
-                updates, new_opt = optimizer.update(grads, opt_state, params)
-                return optax.apply_updates(params, updates), new_opt
-
-            params, opt_state = jax.lax.cond(stop, lambda _: (params, opt_state), apply, None)
+            # a select, not lax.cond: a conditional costs a device-to-host copy of its predicate (a stream
+            # synchronisation) per minibatch on a GPU; the update is computed either way, kept unless stopped
+            updates, new_opt = optimizer.update(grads, opt_state, params)
+            keep_old = lambda new, old: jnp.where(stop, old, new)
+            params = jax.tree.map(keep_old, optax.apply_updates(params, updates), params)
+            opt_state = jax.tree.map(keep_old, new_opt, opt_state)
             metrics["sgd_steps"] = 1.0 - stop.astype(jnp.float32)
             return (params, opt_state, stop), metrics
-
-    
 
         def epoch(c, k):
             k_perm, k_loss = jax.random.split(local(k))
