@@ -41,6 +41,8 @@ def parse_args(argv=None):
                    help="split demos into chunks of at most this many trials (default: no split)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--video-size", default="640x480", help="video WIDTHxHEIGHT (even, <= 640x480)")
+    p.add_argument("--compile-cache", metavar="DIR",
+                   help="persistent XLA compilation cache: a second evaluation of the same setup skips compiling")
     return p.parse_args(argv)
 
 
@@ -77,6 +79,13 @@ def main(argv=None) -> int:
         print("error: give --checkpoint or --untrained, not both", file=sys.stderr)
         return 2
 
+    if args.compile_cache:
+        from mjx_biped import compile_cache
+        try:
+            compile_cache.enable(args.compile_cache)
+        except (ValueError, OSError) as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
     from mjx_biped.eval import policy as policy_lib
     if args.untrained:
         sources = [("untrained", name) for name in args.untrained]

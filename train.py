@@ -49,6 +49,8 @@ def parse_args(argv=None):
     ap.add_argument("--max-updates", type=int, help="stop after this many updates in all (resume continues)")
     ap.add_argument("--resume", metavar="RUN_DIR", help="continue RUN_DIR from its latest checkpoint")
     ap.add_argument("--distributed", action="store_true", help="jax.distributed.initialize() first")
+    ap.add_argument("--compile-cache", metavar="DIR",
+                    help="persistent XLA compilation cache: a second run of the same setup starts without compiling")
     ap.add_argument("--list", action="store_true", help="print configurations and presets and exit")
     return ap, ap.parse_args(argv)
 
@@ -98,6 +100,13 @@ def main(argv=None) -> int:
     import jax
     if args.distributed:
         jax.distributed.initialize()
+    if args.compile_cache:
+        from mjx_biped import compile_cache
+        try:
+            compile_cache.enable(args.compile_cache)
+        except (ValueError, OSError) as e:
+            print(f"train.py: error: {e}", file=sys.stderr)
+            return 2
     from mjx_biped.ppo import runlog, trainer
 
     try:

@@ -41,6 +41,7 @@ def run_info() -> dict:
         "python": platform.python_version(),
         "platform": platform.platform(),
         "devices": [str(d) for d in jax.devices()],
+        "compilation_cache_dir": jax.config.jax_compilation_cache_dir,   # None: everything compiled afresh
         "git_commit": git_commit(),
         "versions": package_versions(),
     }

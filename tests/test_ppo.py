@@ -394,6 +394,21 @@ def test_cli_rejects_bad_flags_quickly(tmp_path):
     assert time.perf_counter() - t < 60
 
 
+def test_cli_compile_cache(tmp_path):
+    """--compile-cache DIR: a file is refused before anything compiles; a directory fills with compiled
+    executables and run.json names it (a subprocess: the cache is process-wide JAX state)."""
+    f = tmp_path / "afile"
+    f.write_text("x")
+    r = run_cli("--env", "toy", "--compile-cache", str(f), "--run-dir", str(tmp_path / "x"))
+    assert r.returncode == 2 and "is a file; expected a directory" in r.stderr
+    cache, d = tmp_path / "cache", tmp_path / "run"
+    r = run_cli("--env", "toy", "--num-envs", "8", "--unroll-length", "4", "--minibatch-size", "16", "--epochs", "1",
+                "--total-steps", "64", "--compile-cache", str(cache), "--run-dir", str(d))
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert any(cache.iterdir())
+    assert json.loads((d / "run.json").read_text())["compilation_cache_dir"] == str(cache)
+
+
 def test_cli_trains_and_resumes_toy(tmp_path, capsys, monkeypatch):
     """train.py's main() in this process (the subprocess path is covered by the bad-flag test)."""
     sys.path.insert(0, str(ROOT))
