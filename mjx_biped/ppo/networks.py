@@ -119,7 +119,9 @@ def make_mlp(cfg: NetworkConfig, observation_size: int, action_size: int,
 
 
 class _RecurrentHead(nn.Module):
-    """LSTM cell -> dense layers -> output. One time step; ``carry`` is (c, h) of shape [B, lstm_size]."""
+    """LSTM cell -> dense layers -> output. One time step; ``carry`` is (c, h) of shape [B, lstm_size].
+    ``cell`` (the recurrence) and ``head`` (the dense layers, any leading axes) apply the two parts alone, so a
+    sequence scans only the cell and runs the head once on all its steps."""
     lstm_size: int
     hidden: Sequence[int]
     out_size: int
@@ -127,12 +129,23 @@ class _RecurrentHead(nn.Module):
     kernel_init: Callable
     out_init: Callable
 
-    @nn.compact
-    def __call__(self, carry, x):
-        carry, h = nn.OptimizedLSTMCell(self.lstm_size, name="lstm")(carry, x)
+    def setup(self):
+        self.lstm = nn.OptimizedLSTMCell(self.lstm_size)
         for i, w in enumerate(self.hidden):
-            h = self.activation(nn.Dense(w, kernel_init=self.kernel_init, name=f"hidden_{i}")(h))
-        return carry, nn.Dense(self.out_size, kernel_init=self.out_init, name="out")(h)
+            setattr(self, f"hidden_{i}", nn.Dense(w, kernel_init=self.kernel_init))
+        self.out = nn.Dense(self.out_size, kernel_init=self.out_init)
+
+    def cell(self, carry, x):
+        return self.lstm(carry, x)
+
+    def head(self, h):
+        for i in range(len(self.hidden)):
+            h = self.activation(getattr(self, f"hidden_{i}")(h))
+        return self.out(h)
+
+    def __call__(self, carry, x):
+        carry, h = self.cell(carry, x)
+        return carry, self.head(h)
 
 
 class _LogStd(nn.Module):
@@ -175,24 +188,33 @@ def make_lstm(cfg: NetworkConfig, observation_size: int, action_size: int,
         keep = (1.0 - reset.astype(jnp.float32))[:, None]
         return jax.tree.map(lambda c: c * keep, carry)
 
+    def outputs(params, out, v):
+        if clipped:
+            std = jnp.broadcast_to(jnp.exp(log_std.apply(params["policy"]["log_std"])), out.shape)
+            return (out, std), v[..., 0]
+        return out, v[..., 0]
+
     def step(norm, params, carry, obs, reset):
         x = pre(obs, norm)
         cp, out = pol.apply(params["policy"]["net"], _reset(carry["policy"], reset), x)
         cv, v = val.apply(params["value"], _reset(carry["value"], reset), x)
-        if clipped:
-            std = jnp.broadcast_to(jnp.exp(log_std.apply(params["policy"]["log_std"])), out.shape)
-            dist_params = (out, std)
-        else:
-            dist_params = out
-        return {"policy": cp, "value": cv}, dist_params, v[..., 0]
+        dist_params, value = outputs(params, out, v)
+        return {"policy": cp, "value": cv}, dist_params, value
 
     def sequence(norm, params, carry0, obs, reset):
+        """Same values as ``step`` applied over time. Only the two LSTM cells are scanned; the dense layers run
+        once on all T steps (fewer, larger kernels: on a GPU a minibatch step is bound by kernel launches)."""
+        x = pre(obs, norm)
+        pp, pv = params["policy"]["net"], params["value"]
+
         def body(carry, xs):
-            o, r = xs
-            carry, dp, v = step(norm, params, carry, o, r)
-            return carry, (dp, v)
-        _, (dist_params, values) = jax.lax.scan(body, carry0, (obs, reset))
-        return dist_params, values
+            xt, rt = xs
+            cp, hp = pol.apply(pp, _reset(carry["policy"], rt), xt, method=_RecurrentHead.cell)
+            cv, hv = val.apply(pv, _reset(carry["value"], rt), xt, method=_RecurrentHead.cell)
+            return {"policy": cp, "value": cv}, (hp, hv)
+        _, (hp, hv) = jax.lax.scan(body, carry0, (x, reset))
+        return outputs(params, pol.apply(pp, hp, method=_RecurrentHead.head),
+                       val.apply(pv, hv, method=_RecurrentHead.head))
 
     return ActorCritic(cfg, observation_size, action_size, dist, init, initial_carry, step, sequence)
 
