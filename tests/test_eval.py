@@ -367,3 +367,27 @@ def test_video_frames_have_the_requested_size(evaluated, tmp_path):
     assert frame.shape == (48, 64, 3) and frame.dtype == np.uint8 and frame.std() > 0
     with pytest.raises(ValueError, match="even"):
         next(video.render_frames(video.terrain_model(), qpos[:1], height=47, width=64))
+
+
+# ------------------------------------------------------------------------------------ shipped checkpoints
+def test_every_shipped_checkpoint_loads_with_its_run_record():
+    """Each directory of assets/checkpoints/ restores as a biped policy of a known configuration, carries its
+    training record (config, provenance, metrics, curve) and maps observations to finite actions in [-1, 1]."""
+    import jax
+    import jax.numpy as jnp
+
+    from mjx_biped.eval import policy as P
+    from mjx_biped.ppo.configs import CONFIGS
+
+    found = P.find_checkpoints()
+    assert len(found) >= 2, found
+    obs = jax.random.normal(jax.random.PRNGKey(0), (4, 55))
+    for path in found:
+        pol = P.load(path)
+        assert pol.config.name in CONFIGS, path
+        for f in ("config.json", "run.json", "metrics.csv", "training_curve.png"):
+            assert (path / f).is_file(), (path, f)
+        carry = pol.nets.initial_carry(4)
+        _, action = pol.apply_fn()(pol.normalizer, pol.params, carry, obs, jnp.ones(4))
+        a = np.asarray(action)
+        assert a.shape == (4, pol.nets.action_size) and np.all(np.isfinite(a)) and np.all(np.abs(a) <= 1.0), path
