@@ -83,7 +83,7 @@ def main(argv=None) -> int:
         from mjx_biped import compile_cache
         try:
             compile_cache.enable(args.compile_cache)
-        except (ValueError, OSError) as e:
+        except ValueError as e:
             print(f"error: {e}", file=sys.stderr)
             return 2
     from mjx_biped.eval import policy as policy_lib

@@ -100,16 +100,12 @@ def main(argv=None) -> int:
     import jax
     if args.distributed:
         jax.distributed.initialize()
-    if args.compile_cache:
-        from mjx_biped import compile_cache
-        try:
-            compile_cache.enable(args.compile_cache)
-        except (ValueError, OSError) as e:
-            print(f"train.py: error: {e}", file=sys.stderr)
-            return 2
     from mjx_biped.ppo import runlog, trainer
 
     try:
+        if args.compile_cache:   # before anything compiles
+            from mjx_biped import compile_cache
+            compile_cache.enable(args.compile_cache)
         if args.resume:
             given = [f"--{k.replace('_', '-')}" for k in ("config", "preset", "env", "num_envs", "unroll_length",
                                                           "minibatch_size", "epochs", "total_steps", "seed",

@@ -111,8 +111,7 @@ def main(argv=None):
     rate_train = hist[-1]["steps_per_s"]
     steps = p.num_updates * p.samples_per_update
 
-    tr_env = tr
-    env_r = env_only_rate(tr_env, p.num_envs, p.unroll_length, args.env_seconds)
+    env_r = env_only_rate(tr, p.num_envs, p.unroll_length, args.env_seconds)
 
     print()
     print(f"{'':28s}{'env only':>16s}{'training':>16s}")

@@ -12,13 +12,17 @@ from pathlib import Path
 
 def enable(path: str | Path) -> Path:
     """Point JAX's persistent compilation cache at ``path`` (created if missing) for every later compilation
-    of this process that takes at least a second."""
+    of this process that takes at least a second. Raises ValueError (naming the path) for a path that cannot be
+    a directory."""
     import jax
 
     p = Path(path).expanduser()
     if p.exists() and not p.is_dir():
         raise ValueError(f"--compile-cache {str(path)!r} is a file; expected a directory (created if missing)")
-    p.mkdir(parents=True, exist_ok=True)
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ValueError(f"--compile-cache {str(path)!r}: cannot create the directory ({e})") from e
     jax.config.update("jax_compilation_cache_dir", str(p))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
