@@ -16,7 +16,10 @@ Torso actuation (``TORSO_ACTUATIONS``):
              world (an external torque, as in the authors' PyBullet code; the paper's default);
     "none":  6 actuators (the leg joints); the torso is balanced through the hips only.
 Terrains: the shipped MJCF has a plane ``floor`` (ramps tilt it through ``geom_quat``, see
-``mjx_biped.terrain``); ``load_model(..., hfield=...)`` swaps it for a height field.
+``mjx_biped.terrain``); ``load_model(..., hfield=...)`` swaps it for a height field, and
+``sphere_planes=True`` adds one plane per foot sphere (``SPHERE_PLANE_PREFIX`` + sphere name) that only its
+sphere touches, while the floor stops colliding (it stays for rendering): the environment poses the planes
+tangent to the terrain under each sphere (``mjx_biped.terrain.nearest_ground_point``).
 """
 
 from __future__ import annotations
@@ -56,19 +59,22 @@ FOOT_CONTACT_GEOMS = (
     ("left_heel_out", "left_heel_in", "left_toe_out", "left_toe_in"),
 )
 CONTACTS_PER_FOOT = 4
+SPHERE_PLANE_PREFIX = "ground_"
 
 
 @dataclasses.dataclass(frozen=True)
 class HFieldSpec:
     """A height field replacing the floor: ``ncol`` samples along x every ``dx_m`` from ``x_start_m``,
-    two rows across y. The elevation scale is 1 and the field sits ``offset_m`` below z = 0, so
-    ``hfield_data = height_m + offset_m`` (MuJoCo C ignores negative elevation data); heights must stay
-    above ``-offset_m``."""
+    two rows across y. The field sits ``offset_m`` below z = 0 and MuJoCo scales its data by the elevation
+    size ``elevation_m``, so ``hfield_data = (height_m + offset_m) / elevation_m`` (MuJoCo C ignores negative
+    elevation data, and skips collisions with geoms above ``elevation_m``); heights must stay within
+    ``(-offset_m, elevation_m - offset_m)``."""
     ncol: int
     dx_m: float
     x_start_m: float
     half_width_y_m: float = 0.5
     offset_m: float = 5.0
+    elevation_m: float = 10.0
     base_depth_m: float = 0.1
 
     @property
@@ -86,10 +92,10 @@ def _check_torso_actuation(torso_actuation: str) -> None:
 
 
 def build_spec(torso_actuation: str = "world", hfield: HFieldSpec | None = None,
-               path: Path | str = MODEL_PATH, ramp_rad: float = 0.0) -> mujoco.MjSpec:
+               path: Path | str = MODEL_PATH, ramp_rad: float = 0.0, sphere_planes: bool = False) -> mujoco.MjSpec:
     """The MJCF as an ``MjSpec``, with the torso actuator removed for ``"none"``, the floor plane tilted by
     ``ramp_rad`` (uphill towards +x, see ``mjx_biped.terrain``), or replaced by a height field (all zero
-    heights) when ``hfield`` is given.
+    heights) when ``hfield`` is given; ``sphere_planes`` adds the per-sphere ground planes (module doc).
 
     Note for MuJoCo C users: poses of world-body geoms are constants of the compiled model; after editing
     ``MjModel.geom_quat`` of the floor, call ``mujoco.mj_setConst`` (or build with ``ramp_rad`` here). MJX
@@ -107,7 +113,9 @@ def build_spec(torso_actuation: str = "world", hfield: HFieldSpec | None = None,
     if hfield is not None:
         if hfield.ncol < 2 or not hfield.dx_m > 0:
             raise ValueError(f"hfield needs ncol >= 2 and dx_m > 0, got {hfield}")
-        spec.add_hfield(name="terrain", size=[hfield.half_length_x_m, hfield.half_width_y_m, 1.0,
+        if not hfield.elevation_m > hfield.offset_m > 0:
+            raise ValueError(f"hfield needs elevation_m > offset_m > 0, got {hfield}")
+        spec.add_hfield(name="terrain", size=[hfield.half_length_x_m, hfield.half_width_y_m, hfield.elevation_m,
                                               hfield.base_depth_m],
                         nrow=2, ncol=hfield.ncol, userdata=[0.0] * (2 * hfield.ncol))
         floor = spec.geom(FLOOR_GEOM)
@@ -115,14 +123,34 @@ def build_spec(torso_actuation: str = "world", hfield: HFieldSpec | None = None,
         floor.hfieldname = "terrain"
         floor.pos = [hfield.centre_x_m, 0.0, -hfield.offset_m]
         floor.size = [0.0, 0.0, 0.0]
+    if sphere_planes:
+        _add_sphere_planes(spec)
     return spec
 
 
+def _add_sphere_planes(spec: mujoco.MjSpec) -> None:
+    """One invisible plane per foot sphere with the floor's contact parameters; sphere i and plane i share
+    collision bit i (plane contype, sphere conaffinity), so each sphere touches its own plane only."""
+    floor = spec.geom(FLOOR_GEOM)
+    spheres = [n for side in FOOT_CONTACT_GEOMS for n in side]
+    if len(spheres) > 31:
+        raise ValueError(f"{len(spheres)} spheres do not fit the 31 collision bits")
+    for i, name in enumerate(spheres):
+        spec.worldbody.add_geom(
+            name=SPHERE_PLANE_PREFIX + name, type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0.0, 0.0, 0.05],
+            contype=1 << i, conaffinity=0, condim=floor.condim, friction=floor.friction, solref=floor.solref,
+            solimp=floor.solimp, solmix=floor.solmix, priority=floor.priority, margin=floor.margin,
+            gap=floor.gap, rgba=[0.0, 0.0, 0.0, 0.0], group=5)
+        sphere = spec.geom(name)
+        sphere.contype, sphere.conaffinity = 0, 1 << i
+    floor.contype = floor.conaffinity = 0
+
+
 def load_model(torso_actuation: str = "world", hfield: HFieldSpec | None = None,
-               path: Path | str = MODEL_PATH, ramp_rad: float = 0.0) -> mujoco.MjModel:
+               path: Path | str = MODEL_PATH, ramp_rad: float = 0.0, sphere_planes: bool = False) -> mujoco.MjModel:
     """Compile the biped (``MjModel``). Height-field heights start at zero: set them with
     ``set_hfield_heights``."""
-    m = build_spec(torso_actuation, hfield, path, ramp_rad).compile()
+    m = build_spec(torso_actuation, hfield, path, ramp_rad, sphere_planes).compile()
     if hfield is not None:
         set_hfield_heights(m, np.zeros(hfield.ncol))
     return m
@@ -140,17 +168,18 @@ def set_hfield_heights(m: mujoco.MjModel, heights_m) -> None:
     if m.nhfield != 1 or heights_m.shape != (int(m.hfield_ncol[0]),):
         raise ValueError(f"expected one height field and a profile of shape ({int(m.hfield_ncol[0]) if m.nhfield else 0},), "
                          f"got {m.nhfield} height fields and shape {heights_m.shape}")
-    offset = hfield_offset_m(m)
-    if heights_m.min() < -offset:
-        raise ValueError(f"height profile reaches {heights_m.min():.3f} m, below the field's floor -{offset} m")
-    m.hfield_data[:] = hfield_data_from_profile(heights_m, int(m.hfield_nrow[0]), offset)
+    offset, elevation = hfield_offset_m(m), float(m.hfield_size[0, 2])
+    if heights_m.min() < -offset or heights_m.max() > elevation - offset:
+        raise ValueError(f"height profile spans [{heights_m.min():.3f}, {heights_m.max():.3f}] m, outside the "
+                         f"field's range [-{offset}, {elevation - offset}] m")
+    m.hfield_data[:] = hfield_data_from_profile(heights_m, int(m.hfield_nrow[0]), offset, elevation)
 
 
-def hfield_data_from_profile(heights_m, nrow: int = 2, offset_m: float = 5.0):
-    """The ``hfield_data`` vector (row-major ``[nrow, ncol]``) of a profile ``[..., ncol]``: heights plus the
-    field's offset, both rows equal. Works on numpy and jnp (batched leading dims)."""
+def hfield_data_from_profile(heights_m, nrow: int, offset_m: float, elevation_m: float):
+    """The ``hfield_data`` vector (row-major ``[nrow, ncol]``) of a profile ``[..., ncol]``:
+    ``(heights + offset) / elevation``, both rows equal. Works on numpy and jnp (batched leading dims)."""
     xp = np if isinstance(heights_m, np.ndarray) else __import__("jax.numpy", fromlist=["tile"])
-    return xp.tile(heights_m + offset_m, (1,) * (heights_m.ndim - 1) + (nrow,))
+    return xp.tile((heights_m + offset_m) / elevation_m, (1,) * (heights_m.ndim - 1) + (nrow,))
 
 
 def actuated_joints(torso_actuation: str) -> tuple[int, ...]:
@@ -165,6 +194,7 @@ class ModelIndex:
     floor_geom: int
     foot_bodies: tuple[int, int]
     foot_geoms: np.ndarray          # [2, 4] geom ids, row 0 right, row 1 left
+    sphere_planes: np.ndarray       # [2, 4] ids of each sphere's ground plane (sphere_planes models), else empty
     torso_body: int
     nu: int
 
@@ -175,6 +205,10 @@ class ModelIndex:
         jnames = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, i) for i in range(m.njnt)]
         if tuple(jnames[2:]) != JOINT_NAMES or int(m.jnt_qposadr[2]) != QPOS_JOINTS.start:
             raise ValueError(f"model joints {jnames} do not follow JOINT_NAMES {JOINT_NAMES} after the root slides")
+        planes = np.array([[gid(SPHERE_PLANE_PREFIX + n) for n in side] for side in FOOT_CONTACT_GEOMS])
+        if np.any(planes >= 0) and np.any(planes < 0):
+            raise ValueError(f"the model has ground planes for some foot spheres only: {planes.tolist()}")
         return cls(floor_geom=gid(FLOOR_GEOM), foot_bodies=(bid(FOOT_BODIES[0]), bid(FOOT_BODIES[1])),
                    foot_geoms=np.array([[gid(n) for n in side] for side in FOOT_CONTACT_GEOMS]),
+                   sphere_planes=planes if np.all(planes >= 0) else np.zeros(0, np.int64),
                    torso_body=bid("torso"), nu=int(m.nu))

@@ -15,8 +15,19 @@ horizontal position x. The robot spawns at x = 0 where every terrain has height 
   (steps ``clip(N(0, 1), -1, 1)`` times the amplitude), a natural cubic spline onto the 5 cm grid, and zero
   height on the flat start ``x <= FLAT_UNTIL_M`` around the spawn point. Realisation ``NP0`` uses seed 0,
   ``NP1`` seed 1 (each resolution its own stream from that seed); the amplitude (noise level, m) scales the
-  whole profile, so heights are exactly linear in it. The per-environment profile is an MJX model field
-  (``hfield_data``), batched per environment like the ramp.
+  whole profile, so heights are exactly linear in it.
+  Two contact models for the noisy plane (``EnvConfig.noisy_contact``):
+  - ``"planes"`` (default): the ground is the profile's polyline (the same surface as the height field).
+    Every foot sphere gets a plane of its own, and before each physics step that plane is put tangent to the
+    polyline at the point nearest the sphere's centre (``nearest_ground_point``): one sphere-plane contact per
+    sphere whose distance is the sphere's exact distance to the polyline, the contact MuJoCo makes on the
+    flat floor. At amplitude 0 it is the flat floor. The plane poses (``geom_pos`` / ``geom_quat``) are
+    batched per environment like the ramp; the sphere positions are those of the previous physics step
+    (1 ms old).
+  - ``"hfield"``: MuJoCo's height-field collision; the per-environment profile is the MJX model field
+    ``hfield_data``. MJX tests prisms of a 2 x 2 cell sub-grid per sphere and keeps up to 4 contacts per
+    sphere (32 contacts per step against 8), which makes the step about 2x dearer on the CPU and the ground
+    stiffer than the flat floor (coincident contacts act in parallel).
 """
 
 from __future__ import annotations
@@ -29,6 +40,7 @@ from mjx_biped.model import HFieldSpec
 
 MAX_RAMP_DEG = 15.0
 TERRAIN_KINDS = ("plane", "noisy")
+NOISY_CONTACTS = ("planes", "hfield")
 
 DX_M = 0.05
 N_SAMPLES = 1024
@@ -105,3 +117,56 @@ def ground_height(x_m, ramp_rad=0.0, profile_m=None):
     if profile_m is not None:
         h = h + jnp.interp(x_m, jnp.asarray(GRID_X_M, dtype=x_m.dtype), profile_m)
     return h
+
+
+def nearest_ground_point(profile_m, x_m, z_m):
+    """The point of the noisy-plane ground nearest to ``(x_m, z_m)`` (x-z plane; the ground is constant in
+    y) and the ground's outward normal there. The ground is the polyline through ``(GRID_X_M, profile_m)``,
+    continued by horizontal rays beyond its ends (the surface ``ground_height`` describes).
+
+    Returns ``(px, pz, nx, nz, dist)`` (shapes of ``x_m``): the nearest point, the unit normal pointing out
+    of the ground towards the query point (for a point below the surface too), and the signed distance
+    ``dist = n . (q - p)`` (< 0 below the surface). Candidates: the three 5 cm segments around ``x_m`` and the
+    two end rays, so the result is exact for points within ``DX_M`` of the surface (every point that
+    touches it: the foot spheres' radius is 1 cm) and an upper bound farther away. Pure jnp, unbatched
+    ``profile_m [N_SAMPLES]``; vmap over environments."""
+    x_m, z_m = jnp.asarray(x_m), jnp.asarray(z_m)
+    h = jnp.asarray(profile_m)
+    n = h.shape[0]
+    x0, dx = X_START_M, DX_M
+    x_end = x0 + dx * (n - 1)
+    k = jnp.clip(jnp.floor((x_m - x0) / dx).astype(jnp.int32), 0, n - 2)
+    seg = jnp.clip(k[..., None] + jnp.arange(-1, 2), 0, n - 2)                   # [..., 3] segment index
+    ax, az = x0 + dx * seg, h[seg]
+    bz = h[seg + 1]
+    tz = bz - az
+    qx, qz = x_m[..., None], z_m[..., None]
+    t = jnp.clip(((qx - ax) * dx + (qz - az) * tz) / (dx * dx + tz * tz), 0.0, 1.0)
+    cx = jnp.concatenate([ax + t * dx, jnp.stack([jnp.minimum(x_m, x0), jnp.maximum(x_m, x_end)], -1)], -1)
+    cz = jnp.concatenate([az + t * tz, jnp.stack([jnp.full_like(z_m, h[0]), jnp.full_like(z_m, h[-1])], -1)], -1)
+    d2 = (qx - cx) ** 2 + (qz - cz) ** 2                                           # [..., 5]
+    best = jnp.argmin(d2, axis=-1)[..., None]
+    px = jnp.take_along_axis(cx, best, -1)[..., 0]
+    pz = jnp.take_along_axis(cz, best, -1)[..., 0]
+    ex, ez = x_m - px, z_m - pz
+    r = jnp.sqrt(ex * ex + ez * ez)
+    below = z_m < jnp.interp(x_m, jnp.asarray(GRID_X_M, h.dtype), h)
+    sign = jnp.where(below, -1.0, 1.0)
+    # on the surface (r ~ 0) the normal of the segment under x (horizontal beyond the ends)
+    inside = (x_m > x0) & (x_m < x_end)
+    sx = jnp.where(inside, -(h[k + 1] - h[k]), 0.0)
+    sz = jnp.where(inside, dx, 1.0)
+    sl = jnp.sqrt(sx * sx + sz * sz)
+    tiny = r < 1e-7
+    safe_r = jnp.where(tiny, 1.0, r)
+    nx = jnp.where(tiny, sx / sl, sign * ex / safe_r)
+    nz = jnp.where(tiny, sz / sl, sign * ez / safe_r)
+    return px, pz, nx, nz, sign * r
+
+
+def plane_quat_for_normal(nx, nz):
+    """``geom_quat`` (w, x, y, z) of a plane whose normal is ``(nx, 0, nz)``: a rotation about +y by
+    ``atan2(nx, nz)`` (``floor_quat(ramp)`` is the case ``n = (-sin ramp, 0, cos ramp)``)."""
+    half = 0.5 * jnp.arctan2(nx, nz)
+    z = jnp.zeros_like(half)
+    return jnp.stack([jnp.cos(half), z, jnp.sin(half), z], axis=-1)

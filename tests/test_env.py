@@ -331,8 +331,9 @@ def test_256_envs_20_steps_no_nan_torso_none():
     assert np.all(np.asarray(s.info["step"]) == 20)
 
 
-def test_noisy_terrain_per_env_height_fields():
-    env = BipedEnv(generator=GEN, terrain="noisy")
+@pytest.mark.parametrize("contact", T.NOISY_CONTACTS)
+def test_noisy_terrain_per_env_height_fields(contact):
+    env = BipedEnv(generator=GEN, terrain="noisy", noisy_contact=contact)
     assert env.config.ramp_range_deg == (0.0, 0.0)
     n = 4
     ids = jnp.array([T.terrain_id("NP0", 2.0), T.terrain_id("NP0", 2.0), T.terrain_id("NP1", 1.0), 0])
@@ -356,6 +357,9 @@ def test_noisy_terrain_per_env_height_fields():
         d = mjx.kinematics(m, d.replace(qpos=qpos.at[1].add(-vertical.min() - 1e-3)))
         xyz = d.geom_xpos[g]
         vertical = xyz[:, 2] - M.CONTACT_SPHERE_RADIUS_M - env.ground_height(info, xyz[:, 0])
+        if contact == "planes":
+            m = env.with_ground_planes(m, d, env.terrain_profile(info))
+            d = mjx.kinematics(m, d)
         # steepest terrain slope within 10 cm of each sphere
         near = xyz[:, 0:1] + jnp.linspace(-0.1, 0.1, 9)[None]
         slope = jnp.abs(jnp.diff(env.ground_height(info, near), axis=1)).max(axis=1) / 0.025
@@ -363,8 +367,9 @@ def test_noisy_terrain_per_env_height_fields():
                 env.ground_height(info, jnp.float32(6.0)))
 
     dist, vertical, slope, ground_x0 = jax.jit(jax.vmap(touch_down))(s.info, s.pipeline_state.qpos)
-    dist, vertical, slope = np.asarray(dist), np.asarray(vertical), np.asarray(slope)  # [n, 32], [n, 8], [n, 8]
-    con = np.asarray(env._con_sphere)                                                # [32, 8]
+    dist, vertical, slope = np.asarray(dist), np.asarray(vertical), np.asarray(slope)  # [n, ncon], [n, 8], [n, 8]
+    con = np.asarray(env._con_sphere)                                                # [ncon, 8]
+    assert con.shape == ((8, 8) if contact == "planes" else (32, 8))
     per_sphere = np.where(con[None] > 0, dist[..., None], np.inf).min(axis=1)        # [n, 8]
     touching = vertical < 0
     assert touching.any(axis=1).all()
@@ -375,3 +380,26 @@ def test_noisy_terrain_per_env_height_fields():
     assert np.all(np.abs(per_sphere - vertical)[touching] <= tol[touching])
     assert np.all(per_sphere[vertical > 0.02] > 0.01)  # spheres clear of the terrain get no contact
     assert len(set(np.round(np.asarray(ground_x0), 4))) == n  # each env really has its own terrain
+
+
+def test_noisy_planes_at_zero_amplitude_are_the_flat_floor(plane):
+    """The per-sphere ground planes on a zero-amplitude noisy plane reproduce the flat floor's trajectory
+    (same contacts, one per sphere; only round-off from the posed planes differs)."""
+    flat = plane[0]
+    noisy = BipedEnv(generator=GEN, terrain="noisy", noisy_contact="planes")
+    n, steps = 4, 30
+    keys = jax.random.split(jax.random.PRNGKey(11), n)
+    actions = 0.3 * jax.random.normal(jax.random.PRNGKey(12), (steps, n, flat.action_size))
+
+    def rollout(env, **kw):
+        s = jax.vmap(lambda k: env.reset(k, speed_mps=1.0, **kw))(keys)
+        def body(s, a):
+            s = jax.vmap(env.step)(s, a)
+            return s, (s.pipeline_state.qpos, s.metrics["force_right_n"] + s.metrics["force_left_n"])
+        return jax.lax.scan(body, s, actions)[1]
+
+    q_flat, f_flat = jax.jit(lambda: rollout(flat, ramp_rad=0.0))()
+    q_noisy, f_noisy = jax.jit(lambda: rollout(noisy, terrain_amplitude_m=0.0))()
+    assert float(jnp.max(f_flat)) > 500.0                       # the feet carry the robot
+    np.testing.assert_allclose(np.asarray(q_noisy), np.asarray(q_flat), atol=2e-4)
+    np.testing.assert_allclose(np.asarray(f_noisy), np.asarray(f_flat), atol=0.02 * float(jnp.max(f_flat)))

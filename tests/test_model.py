@@ -121,9 +121,27 @@ def test_hfield_variant():
     assert m.nhfield == 1 and m.geom_type[M.ModelIndex.of(m).floor_geom] == mujoco.mjtGeom.mjGEOM_HFIELD
     prof = np.linspace(0.0, 0.3, T.N_SAMPLES)
     M.set_hfield_heights(m, prof)
-    np.testing.assert_allclose(m.hfield_data.reshape(2, -1), [prof + 5.0, prof + 5.0], rtol=1e-6)
+    np.testing.assert_allclose(m.hfield_data.reshape(2, -1) * m.hfield_size[0, 2], [prof + 5.0, prof + 5.0],
+                               rtol=1e-6)
     with pytest.raises(ValueError, match="shape"):
         M.set_hfield_heights(m, prof[:-1])
+    with pytest.raises(ValueError, match="outside the field's range"):
+        M.set_hfield_heights(m, prof + T.HFIELD.elevation_m)
+
+
+def test_sphere_plane_variant_pairs_each_sphere_with_its_own_plane():
+    m = M.load_model("world", T.HFIELD, sphere_planes=True)
+    idx = M.ModelIndex.of(m)
+    spheres, planes = idx.foot_geoms.ravel(), idx.sphere_planes.ravel()
+    assert planes.shape == (8,) and M.ModelIndex.of(M.load_model("world")).sphere_planes.size == 0
+    assert m.geom_contype[idx.floor_geom] == m.geom_conaffinity[idx.floor_geom] == 0   # floor: rendering only
+    for i, s_ in enumerate(spheres):
+        for j, p in enumerate(planes):
+            collide = (m.geom_contype[p] & m.geom_conaffinity[s_]) or (m.geom_contype[s_] & m.geom_conaffinity[p])
+            assert bool(collide) == (i == j)
+        assert m.geom_type[planes[i]] == mujoco.mjtGeom.mjGEOM_PLANE
+    np.testing.assert_array_equal(m.geom_friction[planes], np.broadcast_to(m.geom_friction[idx.floor_geom], (8, 3)))
+    np.testing.assert_array_equal(m.geom_solref[planes], np.broadcast_to(m.geom_solref[idx.floor_geom], (8, 2)))
 
 
 # ---------------------------------------------------------------- MJX (JAX) against MuJoCo C

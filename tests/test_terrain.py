@@ -95,4 +95,73 @@ def test_mujoco_c_surface_matches_ground_height():
 
 def test_height_field_offset_covers_every_shipped_profile():
     table, _ = T.noisy_plane_table()
-    assert np.abs(table).max() * T.AMPLITUDE_RANGE_M[1] < T.HFIELD.offset_m
+    assert np.abs(table).max() * T.AMPLITUDE_RANGE_M[1] < min(T.HFIELD.offset_m, T.HFIELD.elevation_m - T.HFIELD.offset_m)
+
+
+def _polyline_distance(prof, qx, qz):
+    """Brute force in float64: signed distance from (qx, qz) to every segment of the polyline, continued by
+    long flat segments beyond its ends."""
+    xs = np.concatenate([[T.GRID_X_M[0] - 100.0], T.GRID_X_M, [T.GRID_X_M[-1] + 100.0]])
+    hs = np.concatenate([[prof[0]], prof, [prof[-1]]])
+    ax, az, ex, ez = xs[:-1], hs[:-1], np.diff(xs), np.diff(hs)
+    t = np.clip(((qx[:, None] - ax) * ex + (qz[:, None] - az) * ez) / (ex * ex + ez * ez), 0.0, 1.0)
+    d = np.hypot(qx[:, None] - ax - t * ex, qz[:, None] - az - t * ez).min(axis=1)
+    return np.where(qz < np.interp(qx, T.GRID_X_M, prof), -d, d)
+
+
+def test_nearest_ground_point_against_brute_force():
+    rng = np.random.default_rng(3)
+    prof = T.noisy_plane_profile(0, 0.25, 0.20)
+    qx = np.concatenate([rng.uniform(-1.0, 12.0, 300), [-6.0, -5.0, 46.5, 47.0]])
+    qz = np.interp(qx, T.GRID_X_M, prof) + np.concatenate([rng.uniform(-0.03, 0.05, 300), [0.02, -0.01, 0.03, 0.0]])
+    qz[-4:] = np.array([prof[0], prof[0], prof[-1], prof[-1]]) + [0.02, -0.01, 0.03, 0.0]
+    px, pz, nx, nz, dist = (np.asarray(a, np.float64) for a in T.nearest_ground_point(prof, qx, qz))
+    np.testing.assert_allclose(np.hypot(nx, nz), 1.0, atol=1e-6)   # float32
+    np.testing.assert_allclose(dist, _polyline_distance(prof, qx, qz), atol=2e-6)   # float32 against float64
+    np.testing.assert_allclose(px + dist * nx, qx, atol=1e-5)                   # q = p + dist n
+    np.testing.assert_allclose(pz + dist * nz, qz, atol=1e-5)
+    np.testing.assert_allclose(pz, np.interp(px, T.GRID_X_M, prof), atol=1e-5)   # p lies on the ground
+    np.testing.assert_allclose([nx[-1], nz[-1]], [0.0, 1.0])                      # beyond the end: flat
+    # the plane with that normal through p: its quaternion turns +z onto n
+    w, _, y, _ = np.asarray(T.plane_quat_for_normal(nx, nz)).T
+    np.testing.assert_allclose(np.stack([2 * w * y, 1 - 2 * y * y], -1), np.stack([nx, nz], -1), atol=1e-6)
+    np.testing.assert_allclose(np.asarray(T.plane_quat_for_normal(-np.sin(0.2), np.cos(0.2))),
+                               np.asarray(T.floor_quat(0.2)), atol=1e-6)
+
+
+@pytest.mark.parametrize("realisation,resolution_m,amplitude_m", [("NP0", 0.25, 0.20), ("NP1", 0.5, 0.05)])
+def test_nearest_ground_point_is_mujoco_c_height_field_contact(realisation, resolution_m, amplitude_m):
+    """Independent check of the per-sphere planes: MuJoCo C's height-field collision (prisms) of the foot
+    spheres, the robot lowered until one sphere penetrates 0.5-3 mm. Every sphere that touches the
+    polyline gets a C contact whose normal is within 0.1 deg of ours and whose distance equals ours."""
+    m = M.load_model("world", T.HFIELD)
+    prof = T.noisy_plane_profile(T.REALISATIONS[realisation], resolution_m, amplitude_m)
+    M.set_hfield_heights(m, prof)
+    d = mujoco.MjData(m)
+    idx = M.ModelIndex.of(m)
+    spheres = list(idx.foot_geoms.ravel())
+    rng = np.random.default_rng(1)
+    compared = 0
+    for _ in range(200):
+        q = np.zeros(m.nq)
+        q[0], q[1], q[2:] = rng.uniform(1.5, 9.0), 3.0, rng.uniform(-0.3, 0.3, 7)
+        for drop in (True, False):
+            d.qpos[:] = q
+            mujoco.mj_kinematics(m, d)
+            xyz = d.geom_xpos[spheres]
+            px, pz, nx, nz, dist = (np.asarray(a) for a in T.nearest_ground_point(prof, xyz[:, 0], xyz[:, 2]))
+            pen = dist - M.CONTACT_SPHERE_RADIUS_M
+            if drop:
+                q[1] -= pen.min() + rng.uniform(0.0005, 0.003)
+        mujoco.mj_collision(m, d)
+        for i in np.flatnonzero(pen < 0):
+            cons = [c for c in d.contact[:d.ncon] if spheres[i] in c.geom]
+            assert cons, f"MuJoCo C finds no contact for sphere {i} at depth {pen[i]:.4f} m"
+            normals = np.array([c.frame[:3] for c in cons])
+            normals *= np.sign(normals[:, 2:3] + 1e-12)
+            j = int(np.argmax(normals @ [nx[i], 0.0, nz[i]]))
+            angle = np.degrees(np.arccos(min(1.0, normals[j] @ [nx[i], 0.0, nz[i]])))
+            assert angle < 0.1
+            assert abs(cons[j].dist - pen[i]) < 1e-5
+            compared += 1
+    assert compared > 20

@@ -12,7 +12,9 @@ control step (10 ms); ``v_com`` in the observation = the torso CoM's instantaneo
 Per-environment episode parameters (chosen at reset, fixed for the episode, all in ``state.info``):
 commanded speed (a constant, or a profile of ``command_knots`` knots every ``command_knot_dt_s`` seconds,
 linearly interpolated), ramp angle (plane terrain: the floor's ``geom_quat`` is set per environment inside
-the vmapped step), noisy-plane row and amplitude (noisy terrain: ``hfield_data`` is set per environment).
+the vmapped step), noisy-plane row and amplitude (noisy terrain: the per-sphere ground planes are posed on
+the environment's profile before every physics step, or with ``noisy_contact="hfield"`` the profile is the
+environment's ``hfield_data``; see ``mjx_biped.terrain``).
 ``reset(rng)`` draws them from the config's distributions; ``reset(rng, speed_mps=..., ...)`` sets them.
 
 ``state.info``: ``phase`` (reference phase, cycles; advanced each step by ctrl_dt / period(current command)),
@@ -63,7 +65,8 @@ class BipedEnv(Env):
         self.generator = ref_lib.load_default() if generator is None else generator
 
         hfield = terrain_lib.HFIELD if cfg.terrain == "noisy" else None
-        self.mj_model = model_lib.load_model(cfg.torso_actuation, hfield)
+        self._sphere_planes = cfg.terrain == "noisy" and cfg.noisy_contact == "planes"
+        self.mj_model = model_lib.load_model(cfg.torso_actuation, hfield, sphere_planes=self._sphere_planes)
         if abs(self.mj_model.opt.timestep - cfg.sim_dt_s) > 1e-12:
             raise ValueError(f"EnvConfig.sim_dt_s={cfg.sim_dt_s} differs from the MJCF timestep "
                              f"{self.mj_model.opt.timestep}")
@@ -73,6 +76,7 @@ class BipedEnv(Env):
         self.mx = mjx.put_model(self.mj_model, impl="jax")
         self._jnt_range = np.asarray(self.mj_model.jnt_range[2:], np.float32)  # [7, 2], JOINT_NAMES order
         self._sphere_geoms = self.index.foot_geoms.reshape(-1)           # [8], right 4 then left 4
+        self._plane_geoms = self.index.sphere_planes.reshape(-1)         # [8] or [0]
         self._legs = jnp.asarray(cfg.leg_lengths_m, jnp.float32)
         if cfg.terrain == "noisy":
             table, _ = terrain_lib.noisy_plane_table()
@@ -92,12 +96,12 @@ class BipedEnv(Env):
         geom = np.asarray(c.geom)
         if np.any(np.asarray(c.dim) != 3) or self.mx.opt.cone != mjx.ConeType.PYRAMIDAL:
             raise ValueError("the contact-force decoding expects condim 3 contacts and the pyramidal cone")
-        floor = self.index.floor_geom
+        ground = set(self._plane_geoms.tolist()) if self._sphere_planes else {self.index.floor_geom}
         ncon = geom.shape[0]
         con_sphere = np.zeros((ncon, 8), np.float32)
         for i, (g1, g2) in enumerate(geom):
-            other = g2 if g1 == floor else g1
-            if floor not in (g1, g2) or other not in self._sphere_geoms:
+            other = g2 if g1 in ground else g1
+            if not ground & {g1, g2} or other not in self._sphere_geoms:
                 raise ValueError(f"unexpected contact pair {(g1, g2)}: only foot spheres may touch the ground")
             con_sphere[i, list(self._sphere_geoms).index(other)] = 1.0
         self._con_sphere = jnp.asarray(con_sphere)
@@ -132,14 +136,28 @@ class BipedEnv(Env):
         return terrain_lib.ground_height(x_m, info["ramp_rad"], self.terrain_profile(info))
 
     def model_for(self, info) -> mjx.Model:
-        """The MJX model with this environment's terrain (batched leaves under vmap)."""
+        """The MJX model with this environment's terrain (batched leaves under vmap). With the per-sphere
+        ground planes, ``with_ground_planes`` poses them before each physics step."""
         m = self.mx
         if self._terrain_table is None:
             quat = terrain_lib.floor_quat(info["ramp_rad"]).astype(m.geom_quat.dtype)
             return m.replace(geom_quat=m.geom_quat.at[self.index.floor_geom].set(quat))
-        data = model_lib.hfield_data_from_profile(self.terrain_profile(info), 2, terrain_lib.HFIELD.offset_m)
+        if self._sphere_planes:
+            return m
+        data = model_lib.hfield_data_from_profile(self.terrain_profile(info), 2, terrain_lib.HFIELD.offset_m,
+                                                  terrain_lib.HFIELD.elevation_m)
         data = data.astype(m.hfield_data.dtype)
         return m.replace(hfield_data=data)
+
+    def with_ground_planes(self, m: mjx.Model, data, profile_m) -> mjx.Model:
+        """``m`` with each foot sphere's plane tangent to the profile at the ground point nearest the
+        sphere's centre in ``data.geom_xpos`` (the positions of the last kinematics pass)."""
+        centre = data.geom_xpos[self._sphere_geoms]                                       # [8, 3]
+        px, pz, nx, nz, _ = terrain_lib.nearest_ground_point(profile_m, centre[:, 0], centre[:, 2])
+        pos = jnp.stack([px, jnp.zeros_like(px), pz], -1).astype(m.geom_pos.dtype)
+        quat = terrain_lib.plane_quat_for_normal(nx, nz).astype(m.geom_quat.dtype)
+        return m.replace(geom_pos=m.geom_pos.at[self._plane_geoms].set(pos),
+                         geom_quat=m.geom_quat.at[self._plane_geoms].set(quat))
 
     # ------------------------------------------------------------------ reference
     def command(self, info, time_s):
@@ -268,10 +286,13 @@ class BipedEnv(Env):
         x_prev = data0.qpos[model_lib.ROOT_X]
         q_prev = data0.qpos[model_lib.QPOS_JOINTS]
 
+        profile = self.terrain_profile(info) if self._sphere_planes else None
+
         def substep(carry, _):
             d, tau = carry
             tau = g * target + (1.0 - g) * tau
-            d = mjx.step(m, d.replace(ctrl=tau))
+            m_now = m if profile is None else self.with_ground_planes(m, d, profile)
+            d = mjx.step(m_now, d.replace(ctrl=tau))
             return (d, tau), None
 
         (data, tau), _ = jax.lax.scan(substep, (data0, info["tau_nm"]), None, length=cfg.n_substeps)

@@ -76,6 +76,7 @@ class EnvConfig:
     noisy_realisation: str = "NP0"         # default noisy plane at reset (terrain="noisy"), overridable per env
     noisy_resolution_m: float = 0.5
     noisy_amplitude_m: float = 0.05
+    noisy_contact: str = "planes"            # noisy ground contact: "planes" (per-sphere tangent planes) | "hfield"
     rsi: bool = True                         # Reference State Initialisation; False: phase 0 every episode
     rsi_window_s: Optional[float] = None     # 0: whole cycle; > 0: start time ~ U(0, window) (preset)
     rsi_root_velocity: str = "zero"          # torso velocity at reset: "zero" (authors) | "command" (v_cmd forward)
@@ -157,6 +158,8 @@ class EnvConfig:
             fail("noisy_realisation", self.noisy_realisation, f"one of {sorted(terrain_lib.REALISATIONS)}")
         if self.noisy_resolution_m not in terrain_lib.RESOLUTIONS_M:
             fail("noisy_resolution_m", self.noisy_resolution_m, f"one of {terrain_lib.RESOLUTIONS_M}")
+        if self.noisy_contact not in terrain_lib.NOISY_CONTACTS:
+            fail("noisy_contact", self.noisy_contact, f"one of {terrain_lib.NOISY_CONTACTS} (see mjx_biped.terrain)")
         lo, hi = terrain_lib.AMPLITUDE_RANGE_M
         if not lo <= self.noisy_amplitude_m <= hi:
             fail("noisy_amplitude_m", self.noisy_amplitude_m, f"an amplitude in [{lo}, {hi}] m")
