@@ -41,6 +41,9 @@ def parse_args(argv=None):
                    help="split demos into chunks of at most this many trials (default: no split)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--video-size", default="640x480", help="video WIDTHxHEIGHT (even, <= 640x480)")
+    p.add_argument("--noisy-contact", choices=("planes", "hfield"), default="planes",
+                   help="ground contact of the noisy planes: per-sphere tangent planes (default) or MuJoCo's "
+                        "height field (as in results measured before 2026-12-15; see mjx_biped.terrain)")
     p.add_argument("--compile-cache", metavar="DIR",
                    help="persistent XLA compilation cache: a second evaluation of the same setup skips compiling")
     return p.parse_args(argv)
@@ -117,7 +120,8 @@ def main(argv=None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     cfg = suite.EvalConfig(demos=demos, quick=args.quick, trials=args.trials, seed=args.seed,
-                           max_batch=args.max_batch, progress=not args.no_progress)
+                           max_batch=args.max_batch, progress=not args.no_progress,
+                           noisy_contact=args.noisy_contact)
     provenance.write_run_info(out / "run_info.json", {
         "eval": cfg.to_dict(), "policies": [{"label": l, "source": p.source, "group": p.group}
                                             for l, p in zip(labels, policies)],

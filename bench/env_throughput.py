@@ -6,6 +6,7 @@ constant controls, so the ratio env/raw is the overhead of everything but the ph
 
     python bench/env_throughput.py                       # CPU-sized defaults
     python bench/env_throughput.py --num-envs 1024 8192 32768 --steps 50 --terrain plane
+    python bench/env_throughput.py --terrain plane noisy --noisy-contact planes hfield   # the contact models
 
 Prints a table: num_envs, env steps/s, raw steps/s (both in 10 ms control steps), ratio, and the raw rate in
 1 ms physics steps. Timings exclude compilation; each row runs
@@ -33,8 +34,9 @@ def _time(fn, *args, repeats: int = 2) -> float:
     return best
 
 
-def bench(num_envs: int, steps: int, terrain: str, torso_actuation: str) -> tuple[float, float]:
-    env = BipedEnv(terrain=terrain, torso_actuation=torso_actuation)
+def bench(num_envs: int, steps: int, terrain: str, torso_actuation: str,
+          noisy_contact: str = "planes") -> tuple[float, float]:
+    env = BipedEnv(terrain=terrain, torso_actuation=torso_actuation, noisy_contact=noisy_contact)
     state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), num_envs))
     actions = 0.1 * jax.random.normal(jax.random.PRNGKey(1), (steps, num_envs, env.action_size))
 
@@ -66,17 +68,25 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--num-envs", type=int, nargs="+", default=[4, 32, 128])
     p.add_argument("--steps", type=int, default=20, help="control steps (10 ms each) per timed rollout")
-    p.add_argument("--terrain", default="plane", choices=["plane", "noisy"])
+    p.add_argument("--terrain", nargs="+", default=["plane"], choices=["plane", "noisy"])
+    p.add_argument("--noisy-contact", nargs="+", default=["planes"], choices=["planes", "hfield"],
+                   help="contact models of the noisy terrain to time (EnvConfig.noisy_contact)")
     p.add_argument("--torso-actuation", default="world", choices=["world", "none"])
     a = p.parse_args()
-    print(f"device: {jax.devices()[0].device_kind} ({jax.default_backend()}), terrain={a.terrain}, "
+    print(f"device: {jax.devices()[0].device_kind} ({jax.default_backend()}), "
           f"torso_actuation={a.torso_actuation}, {a.steps} control steps x 10 physics steps")
-    print(f"{'num_envs':>9} {'env steps/s':>13} {'raw steps/s':>13} {'ratio':>7} {'raw physics steps/s':>20}")
+    print("raw = mjx.step of the environment's model as built (noisy planes: the planes unposed, i.e. flat)")
+    print(f"{'terrain':>14} {'num_envs':>9} {'env steps/s':>13} {'raw steps/s':>13} {'ratio':>7} "
+          f"{'raw physics steps/s':>20}")
     n_sub = 10
+    cases = [(t, c) for t in a.terrain for c in (a.noisy_contact if t == "noisy" else ["-"])]
     for n in a.num_envs:
-        env_sps, raw_sps = bench(n, a.steps, a.terrain, a.torso_actuation)
-        print(f"{n:>9d} {env_sps:>13.0f} {raw_sps:>13.0f} {env_sps / raw_sps:>7.2f} {raw_sps * n_sub:>20.0f}",
-              flush=True)
+        for terrain, contact in cases:
+            env_sps, raw_sps = bench(n, a.steps, terrain, a.torso_actuation,
+                                     contact if terrain == "noisy" else "planes")
+            name = terrain if terrain == "plane" else f"noisy/{contact}"
+            print(f"{name:>14} {n:>9d} {env_sps:>13.0f} {raw_sps:>13.0f} {env_sps / raw_sps:>7.2f} "
+                  f"{raw_sps * n_sub:>20.0f}", flush=True)
 
 
 if __name__ == "__main__":

@@ -38,6 +38,8 @@ def main(argv=None) -> int:
                    help="override every demo's duration (per-step cost measurements only: not the real grid)")
     p.add_argument("--no-share-batch", action="store_true",
                    help="run each demo at its own batch size (one compilation per demo, no padding)")
+    p.add_argument("--noisy-contact", choices=("planes", "hfield"), default="planes",
+                   help="ground contact of the noisy planes (EnvConfig.noisy_contact)")
     args = p.parse_args(argv)
     os.environ.setdefault("MUJOCO_GL", "egl")
     import jax
@@ -47,7 +49,7 @@ def main(argv=None) -> int:
     demos = tuple(d for d in args.demos.split(",") if d)
     cfg = suite.EvalConfig(demos=demos, quick=args.quick, trials=args.trials, max_batch=args.max_batch,
                            segment_steps=args.segment_steps, progress=False, early_stop=early,
-                           share_batch=not args.no_share_batch)
+                           share_batch=not args.no_share_batch, noisy_contact=args.noisy_contact)
     ev = suite.Evaluator(cfg, log=lambda *a: None)
     if args.duration_s is not None:
         import dataclasses
@@ -55,7 +57,7 @@ def main(argv=None) -> int:
                     for d in ev.demos]
         print(f"NOTE: every demo shortened to {args.duration_s} s (per-step cost measurement, not the real grid)")
     print(f"device: {jax.devices()[0].device_kind} ({jax.default_backend()}), policy: {pol.label}, "
-          f"early stop: {early}, segment: {args.segment_steps} steps")
+          f"early stop: {early}, segment: {args.segment_steps} steps, noisy contact: {args.noisy_contact}")
     t = time.perf_counter()
     cold = ev.evaluate(pol)
     t_cold = time.perf_counter() - t

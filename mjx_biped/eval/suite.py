@@ -35,6 +35,7 @@ class EvalConfig:
     progress: bool = True
     early_stop: bool = True               # a finished trial frees its slot (benchmarks of the worst case: False)
     share_batch: bool = True              # pad the demos of one environment to one batch size (one compilation)
+    noisy_contact: str = "planes"         # contact model of the noisy planes (EnvConfig.noisy_contact)
 
     def to_dict(self):
         return dataclasses.asdict(self)
@@ -44,7 +45,7 @@ def slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("_") or "policy"
 
 
-def env_config_for(policy, terrain: str, demo_list):
+def env_config_for(policy, terrain: str, demo_list, noisy_contact: str = "planes"):
     from mjx_biped.env.config import EnvConfig
     on = [d for d in demo_list if d.terrain == terrain]
     knots = 1
@@ -55,6 +56,8 @@ def env_config_for(policy, terrain: str, demo_list):
     over.update(terrain=terrain, ramp_range_deg=(0.0, 0.0),
                 episode_length_s=max(d.duration_s for d in on), command_knots=knots,
                 command_knot_dt_s=demos_lib.TRACKING_KNOT_DT_S)
+    if terrain == "noisy":
+        over["noisy_contact"] = noisy_contact
     try:
         return EnvConfig(**over)
     except TypeError as e:
@@ -123,7 +126,7 @@ class Evaluator:
             {d.name: min(d.size, cfg.max_batch or d.size) for d in self.demos}
         envs = {}
         for terrain in dict.fromkeys(d.terrain for d in self.demos):
-            ecfg = env_config_for(policy, terrain, self.demos)
+            ecfg = env_config_for(policy, terrain, self.demos, self.config.noisy_contact)
             envs[terrain] = self.env(ecfg)
             meta["env_configs"][terrain] = ecfg.to_dict()
         for d in self.demos:
