@@ -26,7 +26,7 @@ horizontal position x. The robot spawns at x = 0 where every terrain has height 
     (1 ms old).
   - ``"hfield"``: MuJoCo's height-field collision; the per-environment profile is the MJX model field
     ``hfield_data``. MJX tests prisms of a 2 x 2 cell sub-grid per sphere and keeps up to 4 contacts per
-    sphere (32 contacts per step against 8), which makes the step about 2x dearer on the CPU and the ground
+    sphere (32 contacts per step against 8), which makes the step 2.3-3.1x dearer on the CPU and the ground
     stiffer than the flat floor (coincident contacts act in parallel).
 """
 
@@ -150,7 +150,7 @@ def nearest_ground_point(profile_m, x_m, z_m):
     pz = jnp.take_along_axis(cz, best, -1)[..., 0]
     ex, ez = x_m - px, z_m - pz
     r = jnp.sqrt(ex * ex + ez * ez)
-    below = z_m < jnp.interp(x_m, jnp.asarray(GRID_X_M, h.dtype), h)
+    below = z_m < ground_height(x_m, 0.0, h)
     sign = jnp.where(below, -1.0, 1.0)
     # on the surface (r ~ 0) the normal of the segment under x (horizontal beyond the ends)
     inside = (x_m > x0) & (x_m < x_end)
