@@ -8,6 +8,10 @@
 #   bash scripts/gpu_session.sh bench-train [CONFIG]      # bench/train_throughput.py (15 M steps, env rate beside)
 #   bash scripts/gpu_session.sh best                      # the TAG of this call's runs whose walk test did best
 #   bash scripts/gpu_session.sh eval CKPT...              # the full evaluation grid of exported checkpoints
+#   bash scripts/gpu_session.sh bench-eval [ARGS...]      # bench/eval_throughput.py ARGS once per XLA_FLAGS
+#                                                         # variant in $EVAL_FLAG_VARIANTS (default: XLA's
+#                                                         # defaults, then command buffers that include loops)
+#   bash scripts/gpu_session.sh best-flags                # the XLA_FLAGS of the fastest bench-eval variant
 # Everything is written under $OUT (the device tool brings it back). TRAIN_TIMEOUT (s, default 400) bounds a
 # training run; on timeout the latest checkpoint is exported (the log says how far it got).
 # Seen on an H100 machine (2026-12-14): with MUJOCO_GL=egl PYOPENGL_PLATFORM=egl exported, train.py died at import
@@ -80,5 +84,18 @@ PY
     grep -v warp "$OUT/eval.log" | tail -30
     tar czf "$OUT/eval.tgz" -C /tmp eval
     ;;
-  *) echo "usage: $0 bench-env | train [CONFIG [ARGS]] | best | bench-train [CONFIG] | eval CKPT..." >&2; exit 2 ;;
+  bench-eval)   # one bench/eval_throughput.py run per XLA_FLAGS variant ("default" = XLA's own)
+    cb="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL"
+    for v in ${EVAL_FLAG_VARIANTS:-default $cb}; do
+      [ "$v" = default ] && f="" || f="$v"
+      echo "== XLA_FLAGS='$f'" | tee -a "$OUT/eval_throughput${BENCH_TAG:-}.txt"
+      XLA_FLAGS="$f" timeout "${BENCH_TIMEOUT:-300}" python3 bench/eval_throughput.py "$@" 2>&1 | grep -v warp \
+        | tee -a "$OUT/eval_throughput${BENCH_TAG:-}.txt"
+    done
+    ;;
+  best-flags)   # the variant of $OUT/eval_throughput${BENCH_TAG}.txt with the lowest warm total
+    awk '/^== XLA_FLAGS=/{f=substr($0, 14); gsub("\047", "", f)} /^total/{print $4, f}' \
+      "$OUT/eval_throughput${BENCH_TAG:-}.txt" | sort -n | head -1 | cut -d' ' -f2-
+    ;;
+  *) echo "usage: $0 bench-env | train [CONFIG [ARGS]] | best | bench-train [CONFIG] | eval CKPT... | bench-eval [ARGS] | best-flags" >&2; exit 2 ;;
 esac
