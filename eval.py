@@ -10,7 +10,7 @@ Writes under --out: table1.md, table1.csv, figures/*.png, videos/<policy>/*.mp4,
 <demo>.npz (per-cell results), run_info.json (this command's exact config, package versions, device, commit).
 Demos: velocity, rotation, noisy, tracking, joints, videos (mjx_biped/eval/demos.py defines the grids;
 mjx_biped/eval/metrics.py the metrics). Rendering: MUJOCO_GL=egl on a GPU machine, osmesa on CPU (package
-libosmesa6); chosen automatically when MUJOCO_GL is unset.
+libosmesa6); chosen automatically when MUJOCO_GL is unset and the videos demo runs (egl only where libEGL is found).
 """
 
 from __future__ import annotations
@@ -49,18 +49,32 @@ def parse_args(argv=None):
     return p.parse_args(argv)
 
 
-def _set_gl():
-    if "MUJOCO_GL" not in os.environ:
-        import jax
-        gl = "egl" if jax.default_backend() == "gpu" else "osmesa"
+def gl_backend(demos, gpu: bool, egl_found: bool) -> str | None:
+    """The ``MUJOCO_GL`` to set when it is unset: only when a demo renders (``videos``), ``egl`` on a GPU
+    machine whose libEGL is found, else ``osmesa``; None (leave mujoco's default, which imports on a machine
+    without any GL library) when nothing renders."""
+    if "videos" not in demos:
+        return None
+    return "egl" if gpu and egl_found else "osmesa"
+
+
+def _set_gl(demos):
+    """Before anything imports mujoco (it reads MUJOCO_GL on import). Seen on an H100 machine: MUJOCO_GL=egl
+    without a usable libEGL fails at ``import mujoco``, so it is only chosen where libEGL is found."""
+    if "MUJOCO_GL" in os.environ:
+        return
+    import ctypes.util
+    import jax
+    gl = gl_backend(demos, jax.default_backend() == "gpu", ctypes.util.find_library("EGL") is not None)
+    if gl is not None:
         os.environ["MUJOCO_GL"] = gl
         os.environ.setdefault("PYOPENGL_PLATFORM", gl)
 
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    _set_gl()   # before anything imports mujoco (it reads MUJOCO_GL on import)
     demos = tuple(d.strip() for d in args.demos.split(",") if d.strip())
+    _set_gl(demos)
     from mjx_biped.eval import demos as demos_lib
     bad = sorted(set(demos) - set(demos_lib.DEMOS))
     if bad or not demos:

@@ -15,7 +15,6 @@ Prints a table; not a test.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from pathlib import Path
@@ -41,7 +40,6 @@ def main(argv=None) -> int:
     p.add_argument("--noisy-contact", choices=("planes", "hfield"), default="planes",
                    help="ground contact of the noisy planes (EnvConfig.noisy_contact)")
     args = p.parse_args(argv)
-    os.environ.setdefault("MUJOCO_GL", "egl")
     import jax
     from mjx_biped.eval import policy as policy_lib, suite
     pol = policy_lib.load(args.checkpoint) if args.checkpoint else policy_lib.untrained(args.config)

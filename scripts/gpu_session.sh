@@ -15,8 +15,8 @@
 # Everything is written under $OUT (the device tool brings it back). TRAIN_TIMEOUT (s, default 400) bounds a
 # training run; on timeout the latest checkpoint is exported (the log says how far it got).
 # Seen on an H100 machine (2026-12-14): with MUJOCO_GL=egl PYOPENGL_PLATFORM=egl exported, train.py died at import
-# ("'NoneType' object has no attribute 'eglQueryString'": no usable libEGL); leave them unset for training, and
-# set MUJOCO_GL=glfw for an eval step without videos (eval.py would otherwise pick egl on a GPU).
+# ("'NoneType' object has no attribute 'eglQueryString'": no usable libEGL); leave them unset. eval.py sets
+# MUJOCO_GL only for the videos demo and picks egl only where libEGL is found; bench/eval_throughput.py sets none.
 # Off the GPU machine (mujoco already importable) the wheel install is skipped, so the script can be tried on CPU
 # with e.g. PRESET=cpu-smoke.
 set -uo pipefail

@@ -263,6 +263,15 @@ def test_eval_cli_without_checkpoint_says_so(tmp_path, monkeypatch, capsys):
     assert "does not exist" in capsys.readouterr().err
 
 
+def test_gl_backend_only_for_rendering_and_egl_only_where_found():
+    import eval as eval_cli
+    assert eval_cli.gl_backend(("velocity", "noisy"), gpu=True, egl_found=False) is None
+    assert eval_cli.gl_backend(("noisy",), gpu=True, egl_found=True) is None
+    assert eval_cli.gl_backend(("videos",), gpu=True, egl_found=True) == "egl"
+    assert eval_cli.gl_backend(("videos",), gpu=True, egl_found=False) == "osmesa"
+    assert eval_cli.gl_backend(("joints", "videos"), gpu=False, egl_found=True) == "osmesa"
+
+
 # ----------------------------------------------------------------------------------- end to end
 # max_batch=2: every demo runs through 2 slots, so finished trials hand their slot to pending ones (refills)
 TINY = dict(quick=True, trials=1, segment_steps=25, progress=False, max_batch=2)
