@@ -23,7 +23,9 @@ horizontal position x. The robot spawns at x = 0 where every terrain has height 
     sphere whose distance is the sphere's exact distance to the polyline, the contact MuJoCo makes on the
     flat floor. At amplitude 0 it is the flat floor. The plane poses (``geom_pos`` / ``geom_quat``) are
     batched per environment like the ramp; the sphere positions are those of the previous physics step
-    (1 ms old).
+    (1 ms old). A ramp may be added to the profile (``BipedEnv.contact_profile``): at amplitude 0 the
+    polyline is then the ramp's plane, so flat, ramp and noisy trials can share one batch (the evaluation's
+    merged Table-1 rollout).
   - ``"hfield"``: MuJoCo's height-field collision; the per-environment profile is the MJX model field
     ``hfield_data``. MJX tests prisms of a 2 x 2 cell sub-grid per sphere and keeps up to 4 contacts per
     sphere (32 contacts per step against 8), which makes the step 2.3-3.1x dearer on the CPU and the ground

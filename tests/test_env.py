@@ -382,24 +382,34 @@ def test_noisy_terrain_per_env_height_fields(contact):
     assert len(set(np.round(np.asarray(ground_x0), 4))) == n  # each env really has its own terrain
 
 
-def test_noisy_planes_at_zero_amplitude_are_the_flat_floor(plane):
-    """The per-sphere ground planes on a zero-amplitude noisy plane reproduce the flat floor's trajectory
-    (same contacts, one per sphere; only round-off from the posed planes differs)."""
+def test_noisy_planes_at_zero_amplitude_are_the_flat_floor_and_its_ramps(plane):
+    """The per-sphere ground planes on a zero-amplitude noisy plane, with a ramp added to the profile,
+    reproduce the plane terrain's trajectory on flat ground and on ramps (same contacts, one per sphere; only
+    round-off from the posed planes differs): what lets the evaluation run flat, ramp and noisy trials in one
+    batch."""
     flat = plane[0]
     noisy = BipedEnv(generator=GEN, terrain="noisy", noisy_contact="planes")
     n, steps = 4, 30
     keys = jax.random.split(jax.random.PRNGKey(11), n)
+    ramps = jnp.deg2rad(jnp.array([0.0, 8.0, -12.0, 15.0]))
     actions = 0.3 * jax.random.normal(jax.random.PRNGKey(12), (steps, n, flat.action_size))
 
     def rollout(env, **kw):
-        s = jax.vmap(lambda k: env.reset(k, speed_mps=1.0, **kw))(keys)
+        s = jax.vmap(lambda k, r: env.reset(k, speed_mps=1.0, ramp_rad=r, **kw))(keys, ramps)
         def body(s, a):
             s = jax.vmap(env.step)(s, a)
-            return s, (s.pipeline_state.qpos, s.metrics["force_right_n"] + s.metrics["force_left_n"])
+            return s, (s.pipeline_state.qpos, s.metrics["force_right_n"] + s.metrics["force_left_n"],
+                       s.metrics["height_m"], s.obs)
         return jax.lax.scan(body, s, actions)[1]
 
-    q_flat, f_flat = jax.jit(lambda: rollout(flat, ramp_rad=0.0))()
-    q_noisy, f_noisy = jax.jit(lambda: rollout(noisy, terrain_amplitude_m=0.0))()
+    q_flat, f_flat, h_flat, o_flat = jax.jit(lambda: rollout(flat))()
+    q_noisy, f_noisy, h_noisy, o_noisy = jax.jit(lambda: rollout(noisy, terrain_amplitude_m=0.0))()
     assert float(jnp.max(f_flat)) > 500.0                       # the feet carry the robot
-    np.testing.assert_allclose(np.asarray(q_noisy), np.asarray(q_flat), atol=2e-4)
+    assert float(jnp.ptp(q_flat[-1, :, 1])) > 0.05              # the ramps differ: the robots stand at other heights
+    np.testing.assert_allclose(np.asarray(q_noisy), np.asarray(q_flat), atol=5e-4)
     np.testing.assert_allclose(np.asarray(f_noisy), np.asarray(f_flat), atol=0.02 * float(jnp.max(f_flat)))
+    np.testing.assert_allclose(np.asarray(h_noisy), np.asarray(h_flat), atol=5e-4)
+    np.testing.assert_allclose(np.asarray(o_noisy[..., OBS_SLICES["ramp"]])[..., 0],
+                               np.broadcast_to(np.asarray(ramps), (steps, n)), rtol=1e-6)
+    with pytest.raises(ValueError, match="hfield"):
+        BipedEnv(generator=GEN, terrain="noisy", noisy_contact="hfield").check_episode_params(ramp_rad=np.array([0.1]))

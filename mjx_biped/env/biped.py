@@ -12,7 +12,9 @@ control step (10 ms); ``v_com`` in the observation = the torso CoM's instantaneo
 Per-environment episode parameters (chosen at reset, fixed for the episode, all in ``state.info``):
 commanded speed (a constant, or a profile of ``command_knots`` knots every ``command_knot_dt_s`` seconds,
 linearly interpolated), ramp angle (plane terrain: the floor's ``geom_quat`` is set per environment inside
-the vmapped step), noisy-plane row and amplitude (noisy terrain: the per-sphere ground planes are posed on
+the vmapped step; noisy terrain with the per-sphere planes: added to the profile, ``contact_profile``, so
+amplitude 0 with a ramp is the plane terrain's ramp; the config's draw stays (0, 0) there, explicit
+``ramp_rad`` at reset sets it), noisy-plane row and amplitude (noisy terrain: the per-sphere ground planes are posed on
 the environment's profile before every physics step, or with ``noisy_contact="hfield"`` the profile is the
 environment's ``hfield_data``; see ``mjx_biped.terrain``).
 ``reset(rng)`` draws them from the config's distributions; ``reset(rng, speed_mps=..., ...)`` sets them.
@@ -132,6 +134,14 @@ class BipedEnv(Env):
             return None
         return self._terrain_table[info["terrain_id"]] * info["terrain_amplitude_m"]
 
+    def contact_profile(self, info):
+        """The polyline the per-sphere ground planes follow (noisy terrain, ``noisy_contact="planes"``): the
+        profile plus the ramp ``x tan(ramp_rad)`` on ``GRID_X_M``. A ramp is linear, so its polyline is the
+        ramp plane itself (up to float32 round-off): a flat or ramp trial here has the plane terrain's
+        ground, which lets one batch hold flat, ramp and noisy trials."""
+        grid_x = jnp.asarray(terrain_lib.GRID_X_M, jnp.float32)
+        return self.terrain_profile(info) + grid_x * jnp.tan(info["ramp_rad"])
+
     def ground_height(self, info, x_m):
         return terrain_lib.ground_height(x_m, info["ramp_rad"], self.terrain_profile(info))
 
@@ -183,8 +193,8 @@ class BipedEnv(Env):
         if speed_mps is not None and (np.any(np.asarray(speed_mps) < 0) or np.any(np.asarray(speed_mps) > 3)):
             raise ValueError(f"speed_mps {speed_mps} outside [0, 3] m/s")
         if ramp_rad is not None:
-            if self.config.terrain == "noisy" and np.any(np.asarray(ramp_rad) != 0):
-                raise ValueError(f"ramp_rad {ramp_rad} must be 0 on terrain='noisy'")
+            if self.config.terrain == "noisy" and not self._sphere_planes and np.any(np.asarray(ramp_rad) != 0):
+                raise ValueError(f"ramp_rad {ramp_rad} must be 0 on terrain='noisy' with noisy_contact='hfield'")
             terrain_lib.check_ramp_deg(np.rad2deg(np.asarray(ramp_rad)), "ramp_rad (in deg)")
         if terrain_id is not None:
             n = 0 if self._terrain_table is None else self._terrain_table.shape[0]
@@ -227,8 +237,8 @@ class BipedEnv(Env):
         if ramp_rad is None:
             lo, hi = np.deg2rad(cfg.ramp_range_deg)
             ramp_rad = jax.random.uniform(k_ramp, (), minval=lo, maxval=hi)
-        if cfg.terrain == "noisy":
-            ramp_rad = 0.0  # noisy planes are not tilted
+        if cfg.terrain == "noisy" and not self._sphere_planes:
+            ramp_rad = 0.0  # the height field is not tilted
         info = {
             "ramp_rad": jnp.asarray(ramp_rad, jnp.float32),
             "terrain_id": jnp.asarray(self._default_terrain_id if terrain_id is None else terrain_id, jnp.int32),
@@ -286,7 +296,7 @@ class BipedEnv(Env):
         x_prev = data0.qpos[model_lib.ROOT_X]
         q_prev = data0.qpos[model_lib.QPOS_JOINTS]
 
-        profile = self.terrain_profile(info) if self._sphere_planes else None
+        profile = self.contact_profile(info) if self._sphere_planes else None
 
         def substep(carry, _):
             d, tau = carry
