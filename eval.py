@@ -44,9 +44,17 @@ def parse_args(argv=None):
     p.add_argument("--noisy-contact", choices=("planes", "hfield"), default="planes",
                    help="ground contact of the noisy planes: per-sphere tangent planes (default) or MuJoCo's "
                         "height field (as in results measured before 2026-12-15; see mjx_biped.terrain)")
+    p.add_argument("--merge-table", choices=("auto", "on", "off"), default="auto",
+                   help="run velocity, rotation and noisy as one pool on the noisy-planes environment "
+                        "(auto: on a GPU; see mjx_biped.eval.suite)")
+    p.add_argument("--shrink", choices=("auto", "on", "off"), default="auto",
+                   help="shrink a pool's batch as its trials finish (auto: on a GPU; one compilation per size)")
     p.add_argument("--compile-cache", metavar="DIR",
                    help="persistent XLA compilation cache: a second evaluation of the same setup skips compiling")
     return p.parse_args(argv)
+
+
+TRISTATE = {"auto": None, "on": True, "off": False}
 
 
 def gl_backend(demos, gpu: bool, egl_found: bool) -> str | None:
@@ -135,7 +143,13 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     cfg = suite.EvalConfig(demos=demos, quick=args.quick, trials=args.trials, seed=args.seed,
                            max_batch=args.max_batch, progress=not args.no_progress,
-                           noisy_contact=args.noisy_contact)
+                           noisy_contact=args.noisy_contact, merge_table=TRISTATE[args.merge_table],
+                           shrink=TRISTATE[args.shrink])
+    try:
+        cfg = cfg.resolved()
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
     provenance.write_run_info(out / "run_info.json", {
         "eval": cfg.to_dict(), "policies": [{"label": l, "source": p.source, "group": p.group}
                                             for l, p in zip(labels, policies)],

@@ -1,11 +1,13 @@
 #!/usr/bin/env python
-"""Throughput of the evaluation grids: grid size, rollouts/s, env steps/s and wall time per demo.
+"""Throughput of the evaluation grids: grid size, rollouts/s, env steps/s and wall time per pool.
 
     python bench/eval_throughput.py                         # full Table-1 grid, untrained config1 policy
     python bench/eval_throughput.py --checkpoint RUN_DIR    # a trained policy (early stop then applies)
     python bench/eval_throughput.py --quick                 # CPU-sized grid
 
-Each demo runs twice: the first run includes compilation ("cold"), the second is timed ("warm"). With an
+A pool is one batched rollout: a demo, or on a GPU (``--merge-table auto``) the velocity, rotation and noisy
+demos together (``mjx_biped.eval.suite``), shrinking as its trials finish (``--shrink auto``). The whole grid
+runs twice in one process: the first run includes compilation ("cold"), the second is timed ("warm"). With an
 untrained policy every trial falls within a second, so early stopping (a fallen trial frees its slot) is
 switched off by default for untrained policies (--early-stop auto) and the whole horizon of every trial is
 simulated: the worst case, what a policy that never falls and never reaches the goal would cost.
@@ -39,15 +41,25 @@ def main(argv=None) -> int:
                    help="run each demo at its own batch size (one compilation per demo, no padding)")
     p.add_argument("--noisy-contact", choices=("planes", "hfield"), default="planes",
                    help="ground contact of the noisy planes (EnvConfig.noisy_contact)")
+    p.add_argument("--merge-table", choices=("auto", "on", "off"), default="auto",
+                   help="velocity, rotation and noisy as one pool (auto: on a GPU)")
+    p.add_argument("--shrink", choices=("auto", "on", "off"), default="auto",
+                   help="shrink pools as trials finish (auto: on a GPU)")
+    p.add_argument("--compile-cache", metavar="DIR", help="persistent XLA compilation cache")
     args = p.parse_args(argv)
+    if args.compile_cache:
+        from mjx_biped import compile_cache
+        compile_cache.enable(args.compile_cache)
     import jax
     from mjx_biped.eval import policy as policy_lib, suite
     pol = policy_lib.load(args.checkpoint) if args.checkpoint else policy_lib.untrained(args.config)
     early = {"on": True, "off": False, "auto": bool(args.checkpoint)}[args.early_stop]
+    tri = {"auto": None, "on": True, "off": False}
     demos = tuple(d for d in args.demos.split(",") if d)
     cfg = suite.EvalConfig(demos=demos, quick=args.quick, trials=args.trials, max_batch=args.max_batch,
                            segment_steps=args.segment_steps, progress=False, early_stop=early,
-                           share_batch=not args.no_share_batch, noisy_contact=args.noisy_contact)
+                           share_batch=not args.no_share_batch, noisy_contact=args.noisy_contact,
+                           merge_table=tri[args.merge_table], shrink=tri[args.shrink]).resolved()
     ev = suite.Evaluator(cfg, log=lambda *a: None)
     if args.duration_s is not None:
         import dataclasses
@@ -55,29 +67,35 @@ def main(argv=None) -> int:
                     for d in ev.demos]
         print(f"NOTE: every demo shortened to {args.duration_s} s (per-step cost measurement, not the real grid)")
     print(f"device: {jax.devices()[0].device_kind} ({jax.default_backend()}), policy: {pol.label}, "
-          f"early stop: {early}, segment: {args.segment_steps} steps, noisy contact: {args.noisy_contact}")
+          f"early stop: {early}, segment: {args.segment_steps} steps, noisy contact: {args.noisy_contact}, "
+          f"merge table: {cfg.merge_table}, shrink: {cfg.shrink}")
     t = time.perf_counter()
     cold = ev.evaluate(pol)
     t_cold = time.perf_counter() - t
     t = time.perf_counter()
     warm = ev.evaluate(pol)
     t_warm = time.perf_counter() - t
-    print(f"{'demo':<10} {'trials':>7} {'batch':>6} {'steps':>6} {'segments':>8} {'cold s':>8} {'warm s':>8} "
+    print(f"{'pool':<24} {'trials':>7} {'batches':>28} {'segments':>8} {'cold s':>8} {'warm s':>8} {'host s':>7} "
           f"{'rollouts/s':>11} {'env steps/s':>12} {'trial steps/s':>13}")
     tot_trials = tot_steps = tot_useful = 0
-    for d in ev.demos:
-        g = warm["_meta"]["grid_sizes"][d.name]
-        w = warm["_meta"]["timings_s"][d.name]
-        c = cold["_meta"]["timings_s"][d.name]
-        tot_trials += g["trials"]
-        tot_steps += g["env_steps"]
-        tot_useful += g["trial_steps"]
-        print(f"{d.name:<10} {g['trials']:>7} {g['batch']:>6} {g['steps']:>6} {g['segments']:>8} {c:>8.2f} "
-              f"{w:>8.2f} {g['trials'] / w:>11.1f} {g['env_steps'] / w:>12.0f} {g['trial_steps'] / w:>13.0f}")
-    print(f"{'total':<10} {tot_trials:>7} {'':>6} {'':>6} {'':>8} {t_cold:>8.2f} {t_warm:>8.2f} "
+    for name, pool in warm["_meta"]["pools"].items():
+        w, c = pool["wall_s"], cold["_meta"]["pools"][name]["wall_s"]
+        useful = sum(warm["_meta"]["grid_sizes"][d]["trial_steps"] for d in pool["demos"])
+        tot_trials += pool["trials"]
+        tot_steps += pool["env_steps"]
+        tot_useful += useful
+        batches = ">".join(str(b) for b in pool["batches"])
+        print(f"{name:<24} {pool['trials']:>7} {batches:>28} {pool['segments']:>8} {c:>8.2f} {w:>8.2f} "
+              f"{pool['host_s']:>7.2f} "
+              f"{pool['trials'] / w:>11.1f} {pool['env_steps'] / w:>12.0f} {useful / w:>13.0f}")
+    print(f"{'total':<24} {tot_trials:>7} {'':>28} {'':>8} {t_cold:>8.2f} {t_warm:>8.2f} {'':>7} "
           f"{tot_trials / t_warm:>11.1f} {tot_steps / t_warm:>12.0f} {tot_useful / t_warm:>13.0f}")
     print("env steps = control steps simulated by all slots (10 physics steps each); trial steps = those that "
           "went into a trial's trace")
+    for name, r in (("cold", cold), ("warm", warm)):
+        print(f"{name}: " + "; ".join(f"{d}: " + " ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
+                                                          for k, v in r[d]["scalars"].items())
+                                      for d in r if not d.startswith("_")))
     print(f"grid size: {tot_trials} trials; wall time: {t_warm:.1f} s warm, {t_cold:.1f} s cold (compilation and "
           f"environment construction included)")
     return 0

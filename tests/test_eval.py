@@ -293,7 +293,8 @@ def evaluated(tmp_path_factory):
         "mean": src.normalizer.mean, "std": src.normalizer.std}}, meta)
     pol = P.load(root / "run")
     demos = tuple(d for d in D.DEMOS)
-    ev = suite.Evaluator(suite.EvalConfig(demos=demos, **TINY), log=lambda *a: None)
+    # merge_table: velocity, rotation and noisy share one pool on the noisy-planes env (the GPU default)
+    ev = suite.Evaluator(suite.EvalConfig(demos=demos, merge_table=True, **TINY), log=lambda *a: None)
     # shorten every demo so the CPU test stays small (the grids keep their quick shapes)
     import dataclasses
     ev.demos = [dataclasses.replace(d, duration_s=min(d.duration_s, 1.5), warmup_s=min(d.warmup_s, 0.5))
@@ -328,9 +329,12 @@ def test_tiny_grid_every_cell_evaluated(evaluated):
     assert t["speed_cmd_mps"].shape[1] == by["tracking"].n_steps(DT) + 1
     np.testing.assert_allclose(t["speed_cmd_mps"][0, 0], D.tracking_profile()[0], atol=1e-6)
     assert res["videos_plane"]["arrays"]["qpos"].shape == (2, by["videos_plane"].n_steps(DT) + 1, 9)
-    # one batch size per environment: all plane demos shared one compilation
+    # one batch size per environment: all plane demos shared one compilation; the Table-1 demos one pool
     sizes = res["_meta"]["grid_sizes"]
     assert len({sizes[d.name]["batch"] for d in ev.demos if d.terrain == "plane"}) == 1
+    assert {sizes[n]["pool"] for n in D.TABLE_DEMOS} == {"velocity+rotation+noisy"}
+    assert res["velocity"]["grid"]["environment"] == "noisy" and res["tracking"]["grid"]["environment"] == "plane"
+    assert res["_meta"]["pools"]["velocity+rotation+noisy"]["trials"] == sum(by[n].size for n in D.TABLE_DEMOS)
     # the table and figures build from these results
     out = evaluated["root"] / "report"
     assert res["walk"]["arrays"]["trial_success"].shape == by["walk"].shape
@@ -361,6 +365,49 @@ def test_commands_reach_each_trial_and_slots_do_not_matter(evaluated):
         np.testing.assert_allclose(a["x_m"][i, :min(f, d.n_steps(DT)) + 1], b["x_m"][i, :min(f, d.n_steps(DT)) + 1],
                                    atol=1e-6)
     assert a["env_steps"] <= b["env_steps"] and b["trial_steps"] == d.size * d.n_steps(DT)
+
+
+def test_merged_pool_shrinks_and_matches_the_refilled_slots(evaluated):
+    """The Table-1 pool run as one batch that shrinks as trials finish (15 -> 10 -> ... slots, the GPU path)
+    gives every trial the traces the fixture's 2 refilled slots gave it, up to each fall (float32 round-off
+    of other batch sizes aside), and simulates fewer slot steps than a batch that does not shrink."""
+    ev, pol, res = evaluated["ev"], evaluated["pol"], evaluated["res"]
+    group = [d for d in ev.demos if d.name in D.TABLE_DEMOS]
+    ro = next(v for k, v in ev._rollouts.items() if "\"terrain\": \"noisy\"" in k[0])
+    tr = ro.run_many(group, pol, early_stop=True, shrink=True, min_batch=8)     # untrained: trials fall
+    n = sum(d.size for d in group)
+    assert tr["noisy"]["batches"][0] == n and len(tr["noisy"]["batches"]) >= 2
+    assert tr["noisy"]["env_steps"] < n * max(d.n_steps(DT) for d in group)
+    assert tr["velocity"]["x_m"].shape == (group[0].size, group[0].n_steps(DT) + 1)
+    for d in group:
+        assert 0 < tr[d.name]["trial_steps"] <= d.size * d.n_steps(DT)
+        summ = d.summarise(tr[d.name], DT)
+        for k, v in summ["scalars"].items():
+            assert v == pytest.approx(res[d.name]["scalars"][k], abs=1e-3, nan_ok=True), (d.name, k)
+    np.testing.assert_allclose(tr["noisy"]["speed_cmd_mps"][:, 0], group[2].cell_values()["speed_mps"], atol=1e-6)
+    np.testing.assert_allclose(tr["rotation"]["speed_cmd_mps"][:, -1], group[1].cell_values()["speed_mps"], atol=1e-6)
+
+
+def test_shrink_ladder_and_pools():
+    from mjx_biped.eval import suite
+    from mjx_biped.eval.rollout import shrink_ladder
+    assert shrink_ladder(5935) == (5935, 3968, 2688, 1792, 1216, 832, 576, 384, 256)
+    assert shrink_ladder(128) == (128,) and shrink_ladder(15, 2) == (15, 10, 7, 5, 4, 3, 2)
+    with pytest.raises(ValueError, match="factor"):
+        shrink_ladder(10, 2, factor=1.0)
+    full = D.make_demos()
+    pools = suite.plan(full, merge_table=True)
+    assert [(t, suite.pool_name(g)) for t, g in pools][:2] == [("noisy", "velocity+rotation+noisy"), ("plane", "tracking")]
+    assert sum(len(g) for _, g in pools) == len(full)
+    assert suite.batch_sizes(pools)["velocity+rotation+noisy"] == 205 + 930 + 4800
+    assert [suite.pool_name(g) for _, g in suite.plan(full)] == [d.name for d in full]
+    assert [suite.pool_name(g) for _, g in suite.plan(D.make_demos(("noisy", "walk")), True)] == ["noisy", "walk"]
+    cpu = suite.EvalConfig().resolved("cpu")
+    gpu = suite.EvalConfig().resolved("gpu")
+    assert (cpu.merge_table, cpu.shrink, gpu.merge_table, gpu.shrink) == (False, False, True, True)
+    assert suite.EvalConfig(noisy_contact="hfield").resolved("gpu").merge_table is False
+    with pytest.raises(ValueError, match="noisy_contact='planes'"):
+        suite.EvalConfig(noisy_contact="hfield", merge_table=True).resolved("gpu")
 
 
 def test_video_frames_have_the_requested_size(evaluated, tmp_path):

@@ -5,9 +5,10 @@
   segment(params, normalizer, state, carry, first[B]) -> (state, carry, records[S, B])  (lax.scan over S steps)
 Policy parameters are arguments (not constants), so checkpoints of one architecture share the compiled code.
 
-``run(demo, ...)`` runs the N trials of a demo through a batch of B slots (B = N unless ``batch`` or
-``max_batch`` says otherwise; all demos on one environment may share one B, hence one compilation). Each
-slot holds one trial; the batch advances segment by segment (``segment_steps`` control steps, one jitted
+``run_many(demos, ...)`` runs the N trials of one or several demos on this environment (each trial with its
+demo's horizon and stop rule) through one pool of B slots (B = N unless ``batch`` or ``max_batch`` says
+otherwise; all demos on one environment may share one B, hence one compilation); ``run(demo)`` is the case of
+one demo. Each slot holds one trial; the batch advances segment by segment (``segment_steps`` control steps, one jitted
 ``lax.scan``). Between segments (Python: progress bar, bookkeeping) a slot whose trial is finished - its time
 is up, or (``early_stop``) it fell, or on the noisy planes it fell or passed the goal - is re-filled with the
 next pending trial (a masked reset of those slots, same shapes, no recompilation), so no slot idles while
@@ -16,6 +17,13 @@ the trial-to-slot assignment does not change any result: trial i always starts f
 ``fold_in(PRNGKey(seed), i)`` and the environments of a batch are independent. Steps a trial does not
 simulate after finishing repeat its last recorded values, which no metric reads (every metric stops at the
 fall, the goal or the time limit).
+
+Shrinking (``shrink=True``, the GPU default of the evaluation): once no trial is pending, finished trials'
+slots would idle to the end of the slowest trial, and a GPU step costs a fixed ~17.5 ms plus ~2.5 us per slot
+(H100, docs/performance.md). So between segments, once the running slots fit the next size of ``shrink_ladder(B)``
+(sizes falling by 1.5x), they are gathered (``_take``) into a batch of that size; the smaller sizes'
+segments and gathers compile on background threads while the first batch runs. A gather moves whole environments, so it changes no result beyond the
+batch-size round-off noted below.
 
 Recorded per step (after the step): ``x_m``, ``terminated`` (env metrics), ``speed_cmd_mps``, ``phase``
 (env info), ``qpos`` (MJX state); index 0 of every trace is the state after the reset. The environment keeps
@@ -28,6 +36,7 @@ dynamics amplify (measured on CPU, trained policy: velocity MSE 0.05694 with 205
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import jax
 import jax.numpy as jnp
@@ -36,8 +45,13 @@ import numpy as np
 from mjx_biped.eval import metrics as M
 
 RECORD = ("x_m", "terminated", "speed_cmd_mps", "phase", "qpos")
+RESET_KEYS = ("speed_profile_mps", "ramp_rad", "terrain_id", "terrain_amplitude_m")
 ALWAYS_KEPT = ("x_m", "terminated", "speed_cmd_mps")
 SEGMENT_STEPS = 100
+SHRINK_MIN_BATCH = 256          # GPU: below a few hundred environments a step costs about the same
+SHRINK_MULTIPLE = 64
+COMPILE_THREADS = 4
+SHRINK_FACTOR = 1.5             # idle slots cost ~2.5-3.5 us each per step; each size costs one compilation
 
 
 class Rollout:
@@ -78,67 +92,138 @@ class Rollout:
         self._reset = jax.jit(reset)
         self._segment = jax.jit(segment)
         self._select = jax.jit(select)
+        self._take = jax.jit(lambda tree, idx: jax.tree.map(lambda a: a[idx], tree))
         self._initial_carry = policy.nets.initial_carry
+        self._compiled = {}                  # batch size -> Future of the AOT-compiled segment (shrinking pools)
+        self._executor = None
 
     def compatible(self, policy) -> bool:
         return policy.arch_key == self.arch_key
 
-    def run(self, demo, policy, *, seed: int = 0, batch: int | None = None, max_batch: int | None = None,
-            progress=None, early_stop: bool = True) -> dict:
-        """All trials of ``demo`` through a batch of ``B`` slots (see the module doc). Returns host traces
-        ``{name: [N, T + 1, ...]}`` for ``ALWAYS_KEPT + demo.keep``, and ``wall_s`` (compilation included),
-        ``batch`` (B), ``segments``, ``env_steps`` (control steps simulated, all slots, idle ones included)
-        and ``trial_steps`` (steps that went into some trial's trace)."""
+    # ------------------------------------------------------------------ compiled code by batch size
+    def _abstract(self, state, carry, b):
+        """Shapes and dtypes of (state, carry) gathered to ``b`` slots (what ``_take`` would return)."""
+        return jax.eval_shape(self._take, (state, carry), jax.ShapeDtypeStruct((b,), jnp.int32))
+
+    def _compile_async(self, policy, like, ladder):
+        """Start compiling, on background threads, the segment for each batch size of ``ladder`` and the
+        gather from each size to the next (XLA compiles without holding the GIL, so the compilations overlap
+        each other and the running batch). ``like`` = (state, carry) of any batch size, for shapes."""
+        for i, b in enumerate(ladder):
+            if b not in self._compiled:
+                st, ca = self._abstract(*like, b)
+                first = jax.ShapeDtypeStruct((b,), jnp.float32)
+                self._compiled[b] = self._pool().submit(
+                    lambda st=st, ca=ca, first=first: self._segment.lower(
+                        policy.params, policy.normalizer, st, ca, first).compile())
+            if i + 1 < len(ladder) and (b, ladder[i + 1]) not in self._compiled:
+                tree = self._abstract(*like, b)
+                idx = jax.ShapeDtypeStruct((ladder[i + 1],), jnp.int32)
+                self._compiled[b, ladder[i + 1]] = self._pool().submit(
+                    lambda tree=tree, idx=idx: self._take.lower(tree, idx).compile())
+
+    def _pool(self):
+        if self._executor is None:
+            self._executor = ThreadPoolExecutor(max_workers=COMPILE_THREADS, thread_name_prefix="compile")
+        return self._executor
+
+    def _run_segment(self, policy, state, carry, first):
+        b = int(first.shape[0])
+        if b not in self._compiled:
+            self._compile_async(policy, (state, carry), (b,))
+        return self._compiled[b].result()(policy.params, policy.normalizer, state, carry, first)
+
+    # ------------------------------------------------------------------ running demos
+    def run(self, demo, policy, **kw) -> dict:
+        """All trials of one demo; see ``run_many``."""
+        return self.run_many([demo], policy, **kw)[demo.name]
+
+    def run_many(self, demos, policy, *, seed: int = 0, batch: int | None = None, max_batch: int | None = None,
+                 progress=None, early_stop: bool = True, shrink: bool = False,
+                 min_batch: int = SHRINK_MIN_BATCH) -> dict:
+        """All trials of ``demos`` (one or several demos on this environment, each with its own horizon and
+        stop rule) through one pool of ``B`` slots (see the module doc); trial i of a demo starts from
+        ``fold_in(PRNGKey(seed), i)`` whichever demos share the pool. ``B`` = the number of trials unless
+        ``batch`` or ``max_batch`` says otherwise. ``shrink``: once no trial is pending, the batch is
+        gathered down the ladder ``shrink_ladder(B, min_batch)`` as trials finish (each size compiled once,
+        on background threads).
+
+        Returns ``{demo name: traces}``, traces ``{name: [N, T + 1, ...]}`` for ``ALWAYS_KEPT + demo.keep``
+        (T the demo's own steps) and ``trial_steps`` (steps that went into this demo's traces), plus the
+        pool's ``wall_s`` (compilation included), ``host_s`` (of it, the bookkeeping between segments, while
+        the device waits), ``batch`` (the initial B), ``batches`` (every size used),
+        ``segments``, ``env_steps`` (control steps simulated, all slots, idle ones included) and ``demos``
+        (the names sharing the pool)."""
         if not self.compatible(policy):
             raise ValueError("this Rollout was compiled for another network architecture")
+        demos = list(demos)
+        names = [d.name for d in demos]
+        if not demos or len(set(names)) != len(names):
+            raise ValueError(f"run_many needs distinct demos, got {names}")
         env = self.env
-        T = demo.n_steps(env.config.ctrl_dt_s)
-        N = demo.size
         S = self.segment_steps
-        keep = tuple(dict.fromkeys(ALWAYS_KEPT + tuple(demo.keep)))
+        keep = tuple(dict.fromkeys(ALWAYS_KEPT + tuple(k for d in demos for k in d.keep)))
         bad = set(keep) - set(RECORD)
         if bad:
-            raise ValueError(f"demo {demo.name!r} asks for unknown traces {sorted(bad)}; known: {RECORD}")
+            raise ValueError(f"demos {names} ask for unknown traces {sorted(bad)}; known: {RECORD}")
         if max_batch is not None and max_batch < 1:
             raise ValueError(f"max_batch={max_batch} must be >= 1")
+        # the pool's trials: demo j's local trial i is global trial offset[j] + i
+        steps = [d.n_steps(env.config.ctrl_dt_s) for d in demos]
+        sizes = [d.size for d in demos]
+        N = int(sum(sizes))
+        t_demo = np.repeat(np.arange(len(demos)), sizes)
+        t_local = np.concatenate([np.arange(n) for n in sizes])
+        t_T = np.repeat(steps, sizes)
+        t_goal = np.repeat([d.stop_on_goal for d in demos], sizes)
+        params = [d.reset_params(env.config.command_knots) for d in demos]
+        params = {k: np.concatenate([p[k] for p in params]) for k in RESET_KEYS}
         B = int(batch or min(N, max_batch or N))
         if B < 1:
             raise ValueError(f"batch={batch} must be >= 1")
-        params = demo.reset_params(env.config.command_knots)
+        ladder = list(shrink_ladder(B, min_batch) if shrink else (B,))
         base = jax.random.PRNGKey(seed)
         t_start = time.perf_counter()
 
-        out = None
+        out = [None] * len(demos)
         slot_trial = np.full(B, -1)
         slot_t = np.zeros(B, np.int64)
         pending = list(range(N))[::-1]                      # pop() takes the lowest index first
         finished = np.zeros(N, bool)
         x0 = np.zeros(N)
-        trial_steps = segments = 0
+        trial_steps = np.zeros(len(demos), np.int64)
+        segments = env_steps = 0
+        host_s = 0.0
+        used = [B]
         if progress is not None:
-            progress.reset(total=N * T)
+            progress.reset(total=int(np.dot(sizes, steps)))
+
+        def write(trials, cols, values):
+            """Write ``values[k][i]`` at (trial ``trials[i]``, step ``cols[i]``) of the owning demo's traces."""
+            for j in np.unique(t_demo[trials]):
+                sel = t_demo[trials] == j
+                for k in keep:
+                    if k in out[j]:
+                        out[j][k][t_local[trials[sel]], cols[sel]] = values[k][sel]
 
         def reset_slots(slots, state, first):
             """Give the next pending trials to ``slots``; returns (state, first)."""
-            nonlocal out
             trials = np.array([pending.pop() for _ in range(min(len(slots), len(pending)))], np.int64)
             slots = np.asarray(slots)[:trials.size]
-            idx = np.zeros(B, np.int64) if state is None else np.full(B, -1)
-            if state is None:                            # first fill: empty slots run a copy of trial 0
-                idx[:] = trials[0]
+            idx = np.full(B, trials[0] if state is None else -1, np.int64)   # first fill: spare slots copy trial 0
             idx[slots] = trials
             src = np.where(idx < 0, trials[0] if trials.size else 0, idx)
-            keys = jax.vmap(lambda i: jax.random.fold_in(base, i))(jnp.asarray(src))
-            fresh = self._reset(keys, *(jnp.asarray(params[k][src]) for k in
-                                        ("speed_profile_mps", "ramp_rad", "terrain_id", "terrain_amplitude_m")))
+            keys = jax.vmap(lambda i: jax.random.fold_in(base, i))(jnp.asarray(t_local[src]))
+            fresh = self._reset(keys, *(jnp.asarray(params[k][src]) for k in RESET_KEYS))
             mask = np.zeros(B, bool)
             mask[slots] = True
             state = fresh if state is None else self._select(jnp.asarray(mask), fresh, state)
             rec0 = _host(record(fresh), keep)
-            if out is None:
-                out = {k: np.zeros((N, T + 1) + v.shape[1:], np.float32) for k, v in rec0.items()}
-            for k, v in rec0.items():
-                out[k][trials, 0] = v[slots]
+            for j, d in enumerate(demos):
+                if out[j] is None:
+                    kept = dict.fromkeys(ALWAYS_KEPT + tuple(d.keep))
+                    out[j] = {k: np.zeros((d.size, steps[j] + 1) + rec0[k].shape[1:], np.float32) for k in kept}
+            write(trials, np.zeros(trials.size, np.int64), {k: v[slots] for k, v in rec0.items()})
             x0[trials] = rec0["x_m"][slots]
             slot_trial[slots] = trials
             slot_t[slots] = 0
@@ -147,47 +232,87 @@ class Rollout:
 
         state, first = reset_slots(np.arange(min(B, N)), None, np.zeros(B, np.float32))
         carry = self._initial_carry(B)
+        like = (state, carry)
         while (slot_trial >= 0).any():
-            state, carry, r = self._segment(policy.params, policy.normalizer, state, carry,
-                                            jnp.asarray(first, jnp.float32))
+            state, carry, r = self._run_segment(policy, state, carry, jnp.asarray(first, jnp.float32))
+            if shrink and segments == 0:          # the smaller sizes compile while the first batch runs
+                self._compile_async(policy, like, ladder)
             segments += 1
+            env_steps += S * B
             first = np.zeros(B, np.float32)
             r = {k: np.swapaxes(v, 0, 1) for k, v in _host(r, keep).items()}      # [B, S, ...]
+            t_host = time.perf_counter()                 # from here to the next dispatch the device idles
             act = np.flatnonzero(slot_trial >= 0)
             rows = slot_trial[act]
+            T_rows = t_T[rows]
             cols = slot_t[act, None] + 1 + np.arange(S)[None]                    # [A, S]
-            valid = cols <= T
+            valid = cols <= T_rows[:, None]
             rr, cc = np.broadcast_to(rows[:, None], cols.shape)[valid], cols[valid]
-            for k in keep:
-                out[k][rr, cc] = r[k][act][valid]
+            write(rr, cc, {k: r[k][act][valid] for k in keep})
             n_new = valid.sum(axis=1)
-            trial_steps += int(n_new.sum())
+            np.add.at(trial_steps, t_demo[rows], n_new)
             slot_t[act] += n_new
-            # finished = fallen, or (noisy planes) fallen or past the goal: the metrics' own definitions applied
-            # to this segment's traces, with the trial's start position prepended
+            # finished = fallen, or (goal demos: noisy planes, walk) fallen or past the goal: the metrics' own
+            # definitions applied to this segment's traces, with the trial's start position prepended
             seg_x = np.concatenate([x0[rows, None], np.where(valid, r["x_m"][act], x0[rows, None])], axis=1)
             seg_t = np.concatenate([np.zeros((rows.size, 1)), np.where(valid, r["terminated"][act], 0.0)], axis=1)
-            if demo.stop_on_goal:
-                finished[rows] |= M.done_for_goal(seg_x, seg_t, M.GOAL_M)
-            else:
-                finished[rows] |= M.fall_step(seg_t) <= S
-            over = slot_t[act] >= T
+            goal = t_goal[rows]
+            if goal.any():
+                finished[rows[goal]] |= M.done_for_goal(seg_x[goal], seg_t[goal], M.GOAL_M)
+            if (~goal).any():
+                finished[rows[~goal]] |= M.fall_step(seg_t[~goal]) <= S
+            over = slot_t[act] >= T_rows
             stop = over | (early_stop & finished[rows])
             done_slots, done_trials = act[stop], rows[stop]
             for s_, tr in zip(done_slots, done_trials):                         # hold the last values
-                t = slot_t[s_]
-                if t < T:
-                    for k in keep:
-                        out[k][tr, t + 1:] = out[k][tr, t]
+                t, j = slot_t[s_], t_demo[tr]
+                if t < t_T[tr]:
+                    for k in out[j]:
+                        out[j][k][t_local[tr], t + 1:] = out[j][k][t_local[tr], t]
             if progress is not None:
-                progress.update(int(n_new.sum()) + int((T - slot_t[done_slots]).sum()))
+                progress.update(int(n_new.sum()) + int((t_T[done_trials] - slot_t[done_slots]).sum()))
             slot_trial[done_slots] = -1
             if done_slots.size and pending:
                 state, first = reset_slots(done_slots, state, first)
-        res = {k: v.astype(np.float64) if v.dtype == np.float32 else v for k, v in (out or {}).items()}
-        res.update(wall_s=time.perf_counter() - t_start, batch=B, segments=segments, env_steps=segments * S * B,
-                   trial_steps=trial_steps)
+            n_act = int((slot_trial >= 0).sum())
+            step_down = ladder[ladder.index(B) + 1] if shrink and ladder.index(B) + 1 < len(ladder) else 0
+            if not pending and 0 < n_act <= step_down:          # gather the running slots, one size down
+                live = np.flatnonzero(slot_trial >= 0)
+                idx = np.concatenate([live, np.full(step_down - live.size, live[0])])
+                state, carry = self._compiled[B, step_down].result()((state, carry), jnp.asarray(idx, jnp.int32))
+                first = first[idx]
+                slot_trial = np.concatenate([slot_trial[live], np.full(step_down - live.size, -1)])
+                slot_t = slot_t[idx]
+                B = step_down
+                used.append(B)
+            host_s += time.perf_counter() - t_host
+        wall = time.perf_counter() - t_start
+        res = {}
+        for j, d in enumerate(demos):
+            tr = {k: v.astype(np.float64) if v.dtype == np.float32 else v for k, v in (out[j] or {}).items()}
+            tr.update(wall_s=wall, host_s=host_s, batch=used[0], batches=tuple(used), segments=segments,
+                      env_steps=env_steps,
+                      trial_steps=int(trial_steps[j]), demos=tuple(names))
+            res[d.name] = tr
         return res
+
+
+def shrink_ladder(batch: int, min_batch: int = SHRINK_MIN_BATCH, factor: float = SHRINK_FACTOR) -> tuple[int, ...]:
+    """Batch sizes a shrinking pool steps down through: ``batch``, then each size divided by ``factor``
+    (rounded up, to a multiple of ``SHRINK_MULTIPLE`` above it), while at least ``min_batch`` (below a few
+    hundred environments a GPU step costs about the same whatever the batch: its kernels are launch-bound).
+    A smaller factor wastes fewer idle slots and costs more compilations (on background threads)."""
+    if batch < 1 or min_batch < 1 or not factor > 1:
+        raise ValueError(f"batch={batch} and min_batch={min_batch} must be >= 1, factor={factor} > 1")
+    sizes = [int(batch)]
+    while True:
+        nxt = -(-sizes[-1] // factor)
+        if nxt > SHRINK_MULTIPLE:
+            nxt = -(-nxt // SHRINK_MULTIPLE) * SHRINK_MULTIPLE
+        nxt = int(nxt)
+        if nxt < min_batch or nxt >= sizes[-1]:
+            return tuple(sizes)
+        sizes.append(nxt)
 
 
 def record(state) -> dict:

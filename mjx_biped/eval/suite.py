@@ -2,12 +2,20 @@
 
 For each policy: its training environment config (``env_overrides`` of its checkpoint) with the evaluation's
 terrain, commands and durations replacing the training distributions; one environment per terrain kind
-("plane": flat and ramps, with the tracking demo's command knots; "noisy": the height-field planes) and one
-compiled ``Rollout`` per (environment, network architecture). Demos on one environment are padded to shared
-batch sizes (``batch_sizes``) so they share compilations.
+("plane": flat and ramps, with the tracking demo's command knots; "noisy": the per-sphere-plane noisy
+ground) and one compiled ``Rollout`` per (environment, network architecture).
+
+Pools (``plan``): each demo runs as one pool of slots on its terrain's environment, except that with
+``merge_table`` (the GPU default) the Table-1 demos - velocity, rotation, noisy - run as ONE pool on the
+noisy environment, their flat and ramp trials being zero-amplitude profiles with the ramp added
+(``BipedEnv.contact_profile``: the same ground as the plane environment, up to float32 round-off). A GPU
+control step costs a fixed ~17.5 ms whatever the batch, so one pool of 5 935 trials costs about what the
+noisy grid alone does, where three pools cost the fixed part three times. Pools on one environment are
+padded to shared batch sizes (``batch_sizes``) so they share compilations; with ``shrink`` (the GPU default)
+a pool shrinks as its trials finish (``Rollout.run_many``).
 
 Outputs under ``out/<policy slug>/``: ``<demo>.npz`` (the summary arrays) and ``results.json`` (scalars,
-timings, the policy's source and config, the environment configs used).
+timings per pool, the policy's source and config, the environment configs used).
 """
 
 from __future__ import annotations
@@ -36,18 +44,35 @@ class EvalConfig:
     early_stop: bool = True               # a finished trial frees its slot (benchmarks of the worst case: False)
     share_batch: bool = True              # pad the demos of one environment to one batch size (one compilation)
     noisy_contact: str = "planes"         # contact model of the noisy planes (EnvConfig.noisy_contact)
+    merge_table: bool | None = None       # velocity, rotation, noisy as one pool (None: on a GPU; needs "planes")
+    shrink: bool | None = None            # shrink a pool as its trials finish (None: on a GPU)
 
     def to_dict(self):
         return dataclasses.asdict(self)
+
+    def resolved(self, backend: str | None = None) -> "EvalConfig":
+        """This config with ``merge_table`` and ``shrink`` decided (None -> on for a GPU backend)."""
+        if backend is None:
+            import jax
+            backend = jax.default_backend()
+        gpu = backend == "gpu"
+        merge = gpu if self.merge_table is None else bool(self.merge_table)
+        if merge and self.noisy_contact != "planes":
+            if self.merge_table:
+                raise ValueError(f"merge_table needs noisy_contact='planes' (ramps on the noisy ground), got "
+                                 f"{self.noisy_contact!r}")
+            merge = False
+        return dataclasses.replace(self, merge_table=merge, shrink=gpu if self.shrink is None else bool(self.shrink))
 
 
 def slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("_") or "policy"
 
 
-def env_config_for(policy, terrain: str, demo_list, noisy_contact: str = "planes"):
+def env_config_for(policy, terrain: str, on, noisy_contact: str = "planes"):
+    """The evaluation environment of ``terrain`` for ``policy``, long enough and with enough command knots
+    for every demo in ``on`` (the demos that run on it)."""
     from mjx_biped.env.config import EnvConfig
-    on = [d for d in demo_list if d.terrain == terrain]
     knots = 1
     for d in on:
         if d.profile_mps is not None:
@@ -65,19 +90,43 @@ def env_config_for(policy, terrain: str, demo_list, noisy_contact: str = "planes
                          f"this EnvConfig: {e}") from e
 
 
+def plan(demo_list, merge_table: bool = False) -> list[tuple[str, tuple]]:
+    """The pools of a run, in demo order: ``[(environment terrain, (demo, ...)), ...]``. Every demo is its own
+    pool on its terrain's environment, except that ``merge_table`` puts the Table-1 demos (when at least two
+    are asked for) into one pool on the noisy environment."""
+    merged = tuple(d for d in demo_list if d.name in demos_lib.TABLE_DEMOS) if merge_table else ()
+    if len(merged) < 2:
+        merged = ()
+    pools = []
+    for d in demo_list:
+        if d in merged:
+            if d is merged[0]:
+                pools.append(("noisy", merged))
+        else:
+            pools.append((d.terrain, (d,)))
+    return pools
+
+
+def pool_name(demos) -> str:
+    return "+".join(d.name for d in demos)
+
+
 SHARE_ALL_UP_TO = 64
 
 
-def batch_sizes(demo_list, max_batch=None) -> dict[str, int]:
-    """Batch (slot count) per demo. Demos on one environment share batch sizes so they share compilations:
+def batch_sizes(pools, max_batch=None) -> dict[str, int]:
+    """Batch (slot count) per pool (``plan``'s pools, or plain demos: one pool each), keyed by
+    ``pool_name``. Pools on one environment share batch sizes so they share compilations:
     up to ``SHARE_ALL_UP_TO`` trials (CPU-sized grids, where a compilation costs more than padding) all take
-    the largest; otherwise the demos with at least a quarter of the largest size take the largest, the tiny
+    the largest; otherwise the pools with at least a quarter of the largest size take the largest, the tiny
     ones (at most ``SHARE_ALL_UP_TO`` trials: tracking, joints, videos) the largest among the tiny ones, and
-    the rest their own size - padding a demo to many times its size costs more steps (the step cost grows
+    the rest their own size - padding a pool to many times its size costs more steps (the step cost grows
     with the batch, on a CPU linearly) than one more compilation."""
+    pools = [(p.terrain, (p,)) if isinstance(p, demos_lib.Demo) else p for p in pools]
     out = {}
-    for terrain in dict.fromkeys(d.terrain for d in demo_list):
-        sizes = {d.name: min(d.size, max_batch or d.size) for d in demo_list if d.terrain == terrain}
+    for terrain in dict.fromkeys(t for t, _ in pools):
+        sizes = {pool_name(g): min(sum(d.size for d in g), max_batch or sum(d.size for d in g))
+                 for t, g in pools if t == terrain}
         big = max(sizes.values())
         small = {n: v for n, v in sizes.items() if big > SHARE_ALL_UP_TO and 4 * v < big}
         tiny = {n: v for n, v in small.items() if v <= SHARE_ALL_UP_TO}
@@ -117,37 +166,51 @@ class Evaluator:
         return self._rollouts[key]
 
     def evaluate(self, policy, out_dir=None) -> dict:
-        """Run every demo for ``policy``; returns ``{demo name: summary}`` plus ``"_meta"``."""
-        cfg = self.config
+        """Run every demo for ``policy``; returns ``{demo name: summary}`` plus ``"_meta"`` (``timings_s``
+        per pool, ``grid_sizes`` per demo with its pool)."""
+        cfg = self.config.resolved()
+        pools = plan(self.demos, cfg.merge_table)
         results, meta = {}, {"policy": policy.label, "group": policy.group, "source": policy.source,
                              "train_config": policy.config.to_dict(), "timings_s": {}, "grid_sizes": {},
-                             "env_configs": {}}
-        batch_for = batch_sizes(self.demos, cfg.max_batch) if cfg.share_batch else \
-            {d.name: min(d.size, cfg.max_batch or d.size) for d in self.demos}
+                             "pools": {}, "env_configs": {}, "eval_config": cfg.to_dict()}
+        batch_for = batch_sizes(pools, cfg.max_batch) if cfg.share_batch else \
+            {pool_name(g): min(sum(d.size for d in g), cfg.max_batch or sum(d.size for d in g)) for _, g in pools}
         envs = {}
-        for terrain in dict.fromkeys(d.terrain for d in self.demos):
-            ecfg = env_config_for(policy, terrain, self.demos, self.config.noisy_contact)
+        for terrain in dict.fromkeys(t for t, _ in pools):
+            on = [d for t, g in pools if t == terrain for d in g]
+            ecfg = env_config_for(policy, terrain, on, cfg.noisy_contact)
             envs[terrain] = self.env(ecfg)
             meta["env_configs"][terrain] = ecfg.to_dict()
-        for d in self.demos:
-            env_key, env = envs[d.terrain]
+        for terrain, group in pools:
+            name = pool_name(group)
+            env_key, env = envs[terrain]
             ro = self.rollout(env_key, env, policy)
-            bar = _bar(f"{policy.label[:28]} | {d.name}", cfg.progress)
-            traces = ro.run(d, policy, seed=cfg.seed, batch=batch_for[d.name], max_batch=cfg.max_batch,
-                            progress=bar, early_stop=cfg.early_stop)
+            bar = _bar(f"{policy.label[:28]} | {name}", cfg.progress)
+            traces = ro.run_many(group, policy, seed=cfg.seed, batch=batch_for[name], max_batch=cfg.max_batch,
+                                 progress=bar, early_stop=cfg.early_stop, shrink=cfg.shrink)
             if bar is not None:
                 bar.close()
-            summary = d.summarise(traces, env.config.ctrl_dt_s)
-            summary["grid"] = {"axes": {n: np.asarray(v).tolist() for n, v in d.axes}, "shape": list(d.shape),
-                               "duration_s": d.duration_s, "warmup_s": d.warmup_s, "description": d.description}
-            results[d.name] = summary
-            meta["timings_s"][d.name] = traces["wall_s"]
-            meta["grid_sizes"][d.name] = {"trials": d.size, "batch": traces["batch"],
-                                          "steps": d.n_steps(env.config.ctrl_dt_s), "segments": traces["segments"],
-                                          "env_steps": traces["env_steps"], "trial_steps": traces["trial_steps"]}
-            self.log(f"  {d.name}: {d.size} trials x {d.n_steps(env.config.ctrl_dt_s)} steps, batch {traces['batch']}, "
-                     f"{traces['segments']} segments in {traces['wall_s']:.1f} s; "
-                     + " ".join(f"{k}={_fmt(v)}" for k, v in summary["scalars"].items()))
+            tr0 = traces[group[0].name]
+            meta["timings_s"][name] = tr0["wall_s"]
+            meta["pools"][name] = {"environment": terrain, "demos": [d.name for d in group],
+                                   "trials": sum(d.size for d in group), "batches": list(tr0["batches"]),
+                                   "segments": tr0["segments"], "env_steps": tr0["env_steps"],
+                                   "wall_s": tr0["wall_s"], "host_s": tr0["host_s"]}
+            for d in group:
+                tr = traces[d.name]
+                summary = d.summarise(tr, env.config.ctrl_dt_s)
+                summary["grid"] = {"axes": {n: np.asarray(v).tolist() for n, v in d.axes}, "shape": list(d.shape),
+                                   "duration_s": d.duration_s, "warmup_s": d.warmup_s,
+                                   "description": d.description, "environment": terrain, "pool": name}
+                results[d.name] = summary
+                meta["grid_sizes"][d.name] = {"trials": d.size, "steps": d.n_steps(env.config.ctrl_dt_s),
+                                              "trial_steps": tr["trial_steps"], "pool": name,
+                                              "batch": tr["batch"]}
+                self.log(f"  {d.name}: {d.size} trials x {d.n_steps(env.config.ctrl_dt_s)} steps "
+                         f"({terrain} environment, pool {name}); "
+                         + " ".join(f"{k}={_fmt(v)}" for k, v in summary["scalars"].items()))
+            self.log(f"  pool {name}: {meta['pools'][name]['trials']} trials, batches {list(tr0['batches'])}, "
+                     f"{tr0['segments']} segments in {tr0['wall_s']:.1f} s")
         results["_meta"] = meta
         if out_dir is not None:
             save(results, Path(out_dir))
