@@ -8,8 +8,8 @@ Policy parameters are arguments (not constants), so checkpoints of one architect
 ``run_many(demos, ...)`` runs the N trials of one or several demos on this environment (each trial with its
 demo's horizon and stop rule) through one pool of B slots (B = N unless ``batch`` or ``max_batch`` says
 otherwise; all demos on one environment may share one B, hence one compilation); ``run(demo)`` is the case of
-one demo. Each slot holds one trial; the batch advances segment by segment (``segment_steps`` control steps, one jitted
-``lax.scan``). Between segments (Python: progress bar, bookkeeping) a slot whose trial is finished - its time
+one demo. Each slot holds one trial; the batch advances segment by segment (``segment_steps`` control
+steps, one compiled ``lax.scan``). Between segments (Python: progress bar, bookkeeping) a slot whose trial is finished - its time
 is up, or (``early_stop``) it fell, or on the noisy planes it fell or passed the goal - is re-filled with the
 next pending trial (a masked reset of those slots, same shapes, no recompilation), so no slot idles while
 trials wait and a finished trial costs no further steps. There is no Python loop over grid cells and
@@ -19,11 +19,11 @@ simulate after finishing repeat its last recorded values, which no metric reads 
 fall, the goal or the time limit).
 
 Shrinking (``shrink=True``, the GPU default of the evaluation): once no trial is pending, finished trials'
-slots would idle to the end of the slowest trial, and a GPU step costs a fixed ~17.5 ms plus ~2.5 us per slot
-(H100, docs/performance.md). So between segments, once the running slots fit the next size of ``shrink_ladder(B)``
-(sizes falling by 1.5x), they are gathered (``_take``) into a batch of that size; the smaller sizes'
-segments and gathers compile on background threads while the first batch runs. A gather moves whole environments, so it changes no result beyond the
-batch-size round-off noted below.
+slots would idle to the end of the slowest trial, and a GPU step costs a fixed ~17.5 ms plus ~2.5 us per
+slot (H100, docs/performance.md). So between segments, once the running slots fit the next size of
+``shrink_ladder(B)`` (sizes falling by 1.5x), they are gathered (``_take``) into a batch of that size; the
+smaller sizes' segments and gathers compile on background threads while the first batch runs. A gather
+moves whole environments, so it changes no result beyond the batch-size round-off noted below.
 
 Recorded per step (after the step): ``x_m``, ``terminated`` (env metrics), ``speed_cmd_mps``, ``phase``
 (env info), ``qpos`` (MJX state); index 0 of every trace is the state after the reset. The environment keeps
@@ -94,7 +94,7 @@ class Rollout:
         self._select = jax.jit(select)
         self._take = jax.jit(lambda tree, idx: jax.tree.map(lambda a: a[idx], tree))
         self._initial_carry = policy.nets.initial_carry
-        self._compiled = {}                  # batch size -> Future of the AOT-compiled segment (shrinking pools)
+        self._compiled = {}       # batch size -> Future of its compiled segment; (from, to) -> of the gather
         self._executor = None
 
     def compatible(self, policy) -> bool:
