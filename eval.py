@@ -54,9 +54,6 @@ def parse_args(argv=None):
     return p.parse_args(argv)
 
 
-TRISTATE = {"auto": None, "on": True, "off": False}
-
-
 def gl_backend(demos, gpu: bool, egl_found: bool) -> str | None:
     """The ``MUJOCO_GL`` to set when it is unset: only when a demo renders (``videos``), ``egl`` on a GPU
     machine whose libEGL is found, else ``osmesa``; None (leave mujoco's default, which imports on a machine
@@ -143,8 +140,8 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     cfg = suite.EvalConfig(demos=demos, quick=args.quick, trials=args.trials, seed=args.seed,
                            max_batch=args.max_batch, progress=not args.no_progress,
-                           noisy_contact=args.noisy_contact, merge_table=TRISTATE[args.merge_table],
-                           shrink=TRISTATE[args.shrink])
+                           noisy_contact=args.noisy_contact, merge_table=suite.TRISTATE[args.merge_table],
+                           shrink=suite.TRISTATE[args.shrink])
     try:
         cfg = cfg.resolved()
     except ValueError as e:

@@ -54,12 +54,12 @@ def main(argv=None) -> int:
     from mjx_biped.eval import policy as policy_lib, suite
     pol = policy_lib.load(args.checkpoint) if args.checkpoint else policy_lib.untrained(args.config)
     early = {"on": True, "off": False, "auto": bool(args.checkpoint)}[args.early_stop]
-    tri = {"auto": None, "on": True, "off": False}
     demos = tuple(d for d in args.demos.split(",") if d)
     cfg = suite.EvalConfig(demos=demos, quick=args.quick, trials=args.trials, max_batch=args.max_batch,
                            segment_steps=args.segment_steps, progress=False, early_stop=early,
                            share_batch=not args.no_share_batch, noisy_contact=args.noisy_contact,
-                           merge_table=tri[args.merge_table], shrink=tri[args.shrink]).resolved()
+                           merge_table=suite.TRISTATE[args.merge_table],
+                           shrink=suite.TRISTATE[args.shrink]).resolved()
     ev = suite.Evaluator(cfg, log=lambda *a: None)
     if args.duration_s is not None:
         import dataclasses

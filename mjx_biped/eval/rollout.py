@@ -110,14 +110,13 @@ class Rollout:
         gather from each size to the next (XLA compiles without holding the GIL, so the compilations overlap
         each other and the running batch). ``like`` = (state, carry) of any batch size, for shapes."""
         for i, b in enumerate(ladder):
+            tree = self._abstract(*like, b)
             if b not in self._compiled:
-                st, ca = self._abstract(*like, b)
                 first = jax.ShapeDtypeStruct((b,), jnp.float32)
                 self._compiled[b] = self._pool().submit(
-                    lambda st=st, ca=ca, first=first: self._segment.lower(
-                        policy.params, policy.normalizer, st, ca, first).compile())
+                    lambda tree=tree, first=first: self._segment.lower(
+                        policy.params, policy.normalizer, *tree, first).compile())
             if i + 1 < len(ladder) and (b, ladder[i + 1]) not in self._compiled:
-                tree = self._abstract(*like, b)
                 idx = jax.ShapeDtypeStruct((ladder[i + 1],), jnp.int32)
                 self._compiled[b, ladder[i + 1]] = self._pool().submit(
                     lambda tree=tree, idx=idx: self._take.lower(tree, idx).compile())
