@@ -26,7 +26,7 @@ import numpy as np  # noqa: E402
 
 from mjx_biped import model as model_lib  # noqa: E402
 from mjx_biped import terrain as terrain_lib  # noqa: E402
-from mjx_biped.env import BipedEnv  # noqa: E402
+from mjx_biped.env import BipedEnv, EnvConfig  # noqa: E402
 from mjx_biped.eval.video import write_walk  # noqa: E402
 from mjx_biped.parity.envloop import ReferencePD  # noqa: E402
 from mjx_biped.provenance import write_run_info  # noqa: E402
@@ -91,7 +91,10 @@ def main(argv=None):
                       f"x {rows[-1][4]:+.2f} m -> {path} ({frames} frames)", flush=True)
     lines = ["# Environment sanity rollouts", "", f"`python scripts/env_rollouts.py --steps {args.steps} "
              f"--speed {args.speed}`; commanded speed {args.speed} m/s, RSI start, "
-             "noisy planes at resolution 0.5 m and amplitude 5 cm.", "",
+             "noisy planes at resolution 0.5 m and amplitude 5 cm, ground contact "
+             f"`{EnvConfig().noisy_contact}`. Case i of each terrain pair starts from the same "
+             f"RSI state (flat and NP0, ramp10 and NP1); the profile is flat for x <= {terrain_lib.FLAT_UNTIL_M} m, "
+             "so a noisy rollout that never passes it meets the flat floor.", "",
              "| torso actuation | controller | terrain | time up (s) | x at fall or end (m) | video |",
              "|---|---|---|---|---|---|"]
     lines += [f"| {m} | {c} | {n} | {u * 0.01:.2f} | {xe:+.2f} | [{f}]({f}) |" for m, c, n, u, xe, f, _ in rows]
