@@ -68,10 +68,11 @@ def main(argv=None) -> int:
         print(f"NOTE: every demo shortened to {args.duration_s} s (per-step cost measurement, not the real grid)")
     print(f"device: {jax.devices()[0].device_kind} ({jax.default_backend()}), policy: {pol.label}, "
           f"early stop: {early}, segment: {args.segment_steps} steps, noisy contact: {args.noisy_contact}, "
-          f"merge table: {cfg.merge_table}, shrink: {cfg.shrink}")
+          f"merge table: {cfg.merge_table}, shrink: {cfg.shrink}", flush=True)
     t = time.perf_counter()
     cold = ev.evaluate(pol)
     t_cold = time.perf_counter() - t
+    print(f"cold pass (compilation included): {t_cold:.1f} s", flush=True)
     t = time.perf_counter()
     warm = ev.evaluate(pol)
     t_warm = time.perf_counter() - t
