@@ -9,11 +9,11 @@ Policy parameters are arguments (not constants), so checkpoints of one architect
 demo's horizon and stop rule) through one pool of B slots (B = N unless ``batch`` or ``max_batch`` says
 otherwise; all demos on one environment may share one B, hence one compilation); ``run(demo)`` is the case of
 one demo. Each slot holds one trial; the batch advances segment by segment (``segment_steps`` control
-steps, one compiled ``lax.scan``). Between segments (Python: progress bar, bookkeeping) a slot whose trial is finished - its time
-is up, or (``early_stop``) it fell, or on the noisy planes it fell or passed the goal - is re-filled with the
-next pending trial (a masked reset of those slots, same shapes, no recompilation), so no slot idles while
-trials wait and a finished trial costs no further steps. There is no Python loop over grid cells and
-the trial-to-slot assignment does not change any result: trial i always starts from
+steps, one compiled ``lax.scan``). Between segments (Python: progress bar, bookkeeping) a slot whose trial
+is finished - its time is up, or (``early_stop``) it fell, or on the noisy planes it fell or passed the goal -
+is re-filled with the next pending trial (a masked reset of those slots, same shapes, no recompilation), so
+no slot idles while trials wait and a finished trial costs no further steps. There is no Python loop over
+grid cells and the trial-to-slot assignment does not change any result: trial i always starts from
 ``fold_in(PRNGKey(seed), i)`` and the environments of a batch are independent. Steps a trial does not
 simulate after finishing repeat its last recorded values, which no metric reads (every metric stops at the
 fall, the goal or the time limit).

@@ -111,8 +111,10 @@ def pool_name(demos) -> str:
     return "+".join(d.name for d in demos)
 
 
-def pool_size(demos) -> int:
-    return sum(d.size for d in demos)
+def pool_size(demos, max_batch: int | None = None) -> int:
+    """Trials of a pool's demos, capped at ``max_batch`` when given."""
+    n = sum(d.size for d in demos)
+    return min(n, max_batch or n)
 
 
 TRISTATE = {"auto": None, "on": True, "off": False}     # the CLIs' --merge-table / --shrink -> EvalConfig
@@ -132,7 +134,7 @@ def batch_sizes(pools, max_batch=None) -> dict[str, int]:
     pools = [(p.terrain, (p,)) if isinstance(p, demos_lib.Demo) else p for p in pools]
     out = {}
     for terrain in dict.fromkeys(t for t, _ in pools):
-        sizes = {pool_name(g): min(pool_size(g), max_batch or pool_size(g)) for t, g in pools if t == terrain}
+        sizes = {pool_name(g): pool_size(g, max_batch) for t, g in pools if t == terrain}
         big = max(sizes.values())
         small = {n: v for n, v in sizes.items() if big > SHARE_ALL_UP_TO and 4 * v < big}
         tiny = {n: v for n, v in small.items() if v <= SHARE_ALL_UP_TO}
@@ -180,7 +182,7 @@ class Evaluator:
                              "train_config": policy.config.to_dict(), "timings_s": {}, "grid_sizes": {},
                              "pools": {}, "env_configs": {}, "eval_config": cfg.to_dict()}
         batch_for = batch_sizes(pools, cfg.max_batch) if cfg.share_batch else \
-            {pool_name(g): min(pool_size(g), cfg.max_batch or pool_size(g)) for _, g in pools}
+            {pool_name(g): pool_size(g, cfg.max_batch) for _, g in pools}
         envs = {}
         for terrain in dict.fromkeys(t for t, _ in pools):
             on = [d for t, g in pools if t == terrain for d in g]
