@@ -151,8 +151,9 @@ class Rollout:
         (T the demo's own steps) and ``trial_steps`` (steps that went into this demo's traces), plus the
         pool's ``wall_s`` (compilation included), ``host_s`` (of it, the bookkeeping between segments, while
         the device waits), ``batch`` (the initial B), ``batches`` (every size used),
-        ``segments``, ``env_steps`` (control steps simulated, all slots, idle ones included) and ``demos``
-        (the names sharing the pool)."""
+        ``segments``, ``segment_log`` (per segment: batch size, running slots, seconds from dispatch to its
+        records on the host), ``env_steps`` (control steps simulated, all slots, idle ones included) and
+        ``demos`` (the names sharing the pool)."""
         if not self.compatible(policy):
             raise ValueError("this Rollout was compiled for another network architecture")
         demos = list(demos)
@@ -194,6 +195,7 @@ class Rollout:
         segments = env_steps = 0
         host_s = 0.0
         used = [B]
+        segment_log = []
         if progress is not None:
             progress.reset(total=int(np.dot(sizes, steps)))
 
@@ -233,6 +235,7 @@ class Rollout:
         carry = self._initial_carry(B)
         like = (state, carry)
         while (slot_trial >= 0).any():
+            t_seg = time.perf_counter()
             state, carry, r = self._run_segment(policy, state, carry, jnp.asarray(first, jnp.float32))
             if shrink and segments == 0:          # the smaller sizes compile while the first batch runs
                 self._compile_async(policy, like, ladder)
@@ -241,6 +244,7 @@ class Rollout:
             first = np.zeros(B, np.float32)
             r = {k: np.swapaxes(v, 0, 1) for k, v in _host(r, keep).items()}      # [B, S, ...]
             t_host = time.perf_counter()                 # from here to the next dispatch the device idles
+            segment_log.append((B, int((slot_trial >= 0).sum()), t_host - t_seg))
             act = np.flatnonzero(slot_trial >= 0)
             rows = slot_trial[act]
             T_rows = t_T[rows]
@@ -290,7 +294,7 @@ class Rollout:
         for j, d in enumerate(demos):
             tr = {k: v.astype(np.float64) if v.dtype == np.float32 else v for k, v in (out[j] or {}).items()}
             tr.update(wall_s=wall, host_s=host_s, batch=used[0], batches=tuple(used), segments=segments,
-                      env_steps=env_steps,
+                      segment_log=tuple(segment_log), env_steps=env_steps,
                       trial_steps=int(trial_steps[j]), demos=tuple(names))
             res[d.name] = tr
         return res

@@ -203,6 +203,7 @@ class Evaluator:
             meta["pools"][name] = {"environment": terrain, "demos": [d.name for d in group],
                                    "trials": pool_size(group), "batches": list(tr0["batches"]),
                                    "segments": tr0["segments"], "env_steps": tr0["env_steps"],
+                                   "segment_log": [list(x) for x in tr0["segment_log"]],
                                    "wall_s": tr0["wall_s"], "host_s": tr0["host_s"]}
             for d in group:
                 tr = traces[d.name]
