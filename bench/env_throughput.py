@@ -7,6 +7,7 @@ constant controls, so the ratio env/raw is the overhead of everything but the ph
     python bench/env_throughput.py                       # CPU-sized defaults
     python bench/env_throughput.py --num-envs 1024 8192 32768 --steps 50 --terrain plane
     python bench/env_throughput.py --terrain plane noisy --noisy-contact planes hfield   # the contact models
+    python bench/env_throughput.py --solver-loop while fixed        # MJX's solver loop against a fixed trip count
 
 Prints a table: num_envs, env steps/s, raw steps/s (both in 10 ms control steps), ratio, and the raw rate in
 1 ms physics steps. Timings exclude compilation; each row runs
@@ -16,11 +17,13 @@ Prints a table: num_envs, env steps/s, raw steps/s (both in 10 ms control steps)
 from __future__ import annotations
 
 import argparse
+import contextlib
 import time
 
 import jax
 from mujoco import mjx
 
+from mjx_biped import solver_loop as solver_loop_lib
 from mjx_biped.env import BipedEnv
 
 
@@ -35,8 +38,9 @@ def _time(fn, *args, repeats: int = 2) -> float:
 
 
 def bench(num_envs: int, steps: int, terrain: str, torso_actuation: str,
-          noisy_contact: str = "planes") -> tuple[float, float]:
-    env = BipedEnv(terrain=terrain, torso_actuation=torso_actuation, noisy_contact=noisy_contact)
+          noisy_contact: str = "planes", solver_loop: str = "while") -> tuple[float, float]:
+    env = BipedEnv(terrain=terrain, torso_actuation=torso_actuation, noisy_contact=noisy_contact,
+                   solver_loop=solver_loop)
     state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), num_envs))
     actions = 0.1 * jax.random.normal(jax.random.PRNGKey(1), (steps, num_envs, env.action_size))
 
@@ -56,7 +60,9 @@ def bench(num_envs: int, steps: int, terrain: str, torso_actuation: str,
             def sub(d, _):
                 return mjx.step(m, d), None
             d = d.replace(ctrl=a * env._max_torque)
-            return jax.lax.scan(sub, d, None, length=n_sub)[0], None
+            with (solver_loop_lib.fixed_trips(m.opt.iterations) if solver_loop == "fixed"
+                  else contextlib.nullcontext()):
+                return jax.lax.scan(sub, d, None, length=n_sub)[0], None
         return jax.lax.scan(lambda d, a: jax.vmap(ctrl_step)(d, a), data, actions)[0].qpos
 
     t_env = _time(env_rollout, state, actions)
@@ -71,21 +77,24 @@ def main() -> None:
     p.add_argument("--terrain", nargs="+", default=["plane"], choices=["plane", "noisy"])
     p.add_argument("--noisy-contact", nargs="+", default=["planes"], choices=["planes", "hfield"],
                    help="contact models of the noisy terrain to time (EnvConfig.noisy_contact)")
+    p.add_argument("--solver-loop", nargs="+", default=["while"], choices=["while", "fixed"],
+                   help="MJX solver loops to time (EnvConfig.solver_loop, mjx_biped.solver_loop)")
     p.add_argument("--torso-actuation", default="world", choices=["world", "none"])
     a = p.parse_args()
     print(f"device: {jax.devices()[0].device_kind} ({jax.default_backend()}), "
           f"torso_actuation={a.torso_actuation}, {a.steps} control steps x 10 physics steps")
     print("raw = mjx.step of the environment's model as built (noisy planes: the planes unposed, i.e. flat)")
-    print(f"{'terrain':>14} {'num_envs':>9} {'env steps/s':>13} {'raw steps/s':>13} {'ratio':>7} "
+    print(f"{'terrain':>14} {'loop':>6} {'num_envs':>9} {'env steps/s':>13} {'raw steps/s':>13} {'ratio':>7} "
           f"{'raw physics steps/s':>20}")
     n_sub = 10
-    cases = [(t, c) for t in a.terrain for c in (a.noisy_contact if t == "noisy" else ["-"])]
+    cases = [(t, c, lp) for t in a.terrain for c in (a.noisy_contact if t == "noisy" else ["-"])
+             for lp in a.solver_loop]
     for n in a.num_envs:
-        for terrain, contact in cases:
+        for terrain, contact, loop in cases:
             env_sps, raw_sps = bench(n, a.steps, terrain, a.torso_actuation,
-                                     contact if terrain == "noisy" else "planes")
+                                     contact if terrain == "noisy" else "planes", loop)
             name = terrain if terrain == "plane" else f"noisy/{contact}"
-            print(f"{name:>14} {n:>9d} {env_sps:>13.0f} {raw_sps:>13.0f} {env_sps / raw_sps:>7.2f} "
+            print(f"{name:>14} {loop:>6} {n:>9d} {env_sps:>13.0f} {raw_sps:>13.0f} {env_sps / raw_sps:>7.2f} "
                   f"{raw_sps * n_sub:>20.0f}", flush=True)
 
 

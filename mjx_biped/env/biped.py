@@ -32,6 +32,7 @@ termination), ``time_s``, ``speed_cmd_mps``, ``speed_knots_mps``, ``ramp_rad``, 
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 from typing import Optional
 
@@ -42,6 +43,7 @@ from brax.envs.base import Env, State
 from mujoco import mjx
 
 from mjx_biped import model as model_lib
+from mjx_biped import solver_loop
 from mjx_biped import terrain as terrain_lib
 from mjx_biped.env import observation as obs_lib
 from mjx_biped.env import rewards as rew
@@ -305,7 +307,10 @@ class BipedEnv(Env):
             d = mjx.step(m_now, d.replace(ctrl=tau))
             return (d, tau), None
 
-        (data, tau), _ = jax.lax.scan(substep, (data0, info["tau_nm"]), None, length=cfg.n_substeps)
+        loop = (solver_loop.fixed_trips(m.opt.iterations) if cfg.solver_loop == "fixed"
+                else contextlib.nullcontext())
+        with loop:
+            (data, tau), _ = jax.lax.scan(substep, (data0, info["tau_nm"]), None, length=cfg.n_substeps)
 
         time_s = info["time_s"] + cfg.ctrl_dt_s
         v_cmd = self.command(info, time_s)

@@ -77,6 +77,7 @@ class EnvConfig:
     noisy_resolution_m: float = 0.5
     noisy_amplitude_m: float = 0.05
     noisy_contact: str = "planes"            # noisy ground contact: "planes" (per-sphere tangent planes) | "hfield"
+    solver_loop: str = "while"               # MJX solver iterations: "while" (MJX's) | "fixed" (mjx_biped.solver_loop)
     rsi: bool = True                         # Reference State Initialisation; False: phase 0 every episode
     rsi_window_s: Optional[float] = None     # 0: whole cycle; > 0: start time ~ U(0, window) (preset)
     rsi_root_velocity: str = "zero"          # torso velocity at reset: "zero" (authors) | "command" (v_cmd forward)
@@ -160,6 +161,8 @@ class EnvConfig:
             fail("noisy_resolution_m", self.noisy_resolution_m, f"one of {terrain_lib.RESOLUTIONS_M}")
         if self.noisy_contact not in terrain_lib.NOISY_CONTACTS:
             fail("noisy_contact", self.noisy_contact, f"one of {terrain_lib.NOISY_CONTACTS} (see mjx_biped.terrain)")
+        if self.solver_loop not in ("while", "fixed"):
+            fail("solver_loop", self.solver_loop, "'while' (MJX's loop) or 'fixed' (see mjx_biped.solver_loop)")
         lo, hi = terrain_lib.AMPLITUDE_RANGE_M
         if not lo <= self.noisy_amplitude_m <= hi:
             fail("noisy_amplitude_m", self.noisy_amplitude_m, f"an amplitude in [{lo}, {hi}] m")

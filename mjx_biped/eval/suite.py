@@ -46,6 +46,7 @@ class EvalConfig:
     noisy_contact: str = "planes"         # contact model of the noisy planes (EnvConfig.noisy_contact)
     merge_table: bool | None = None       # velocity, rotation, noisy as one pool (None: on a GPU; needs "planes")
     shrink: bool | None = None            # shrink a pool as its trials finish (None: on a GPU)
+    solver_loop: str = "while"            # MJX's solver loop (EnvConfig.solver_loop; "fixed": no GPU predicate reads)
 
     def to_dict(self):
         return dataclasses.asdict(self)
@@ -69,7 +70,7 @@ def slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("_") or "policy"
 
 
-def env_config_for(policy, terrain: str, on, noisy_contact: str = "planes"):
+def env_config_for(policy, terrain: str, on, noisy_contact: str = "planes", solver_loop: str = "while"):
     """The evaluation environment of ``terrain`` for ``policy``, long enough and with enough command knots
     for every demo in ``on`` (the demos that run on it)."""
     from mjx_biped.env.config import EnvConfig
@@ -80,7 +81,7 @@ def env_config_for(policy, terrain: str, on, noisy_contact: str = "planes"):
     over = dict(policy.env_overrides)
     over.update(terrain=terrain, ramp_range_deg=(0.0, 0.0),
                 episode_length_s=max(d.duration_s for d in on), command_knots=knots,
-                command_knot_dt_s=demos_lib.TRACKING_KNOT_DT_S)
+                command_knot_dt_s=demos_lib.TRACKING_KNOT_DT_S, solver_loop=solver_loop)
     if terrain == "noisy":
         over["noisy_contact"] = noisy_contact
     try:
@@ -186,7 +187,7 @@ class Evaluator:
         envs = {}
         for terrain in dict.fromkeys(t for t, _ in pools):
             on = [d for t, g in pools if t == terrain for d in g]
-            ecfg = env_config_for(policy, terrain, on, cfg.noisy_contact)
+            ecfg = env_config_for(policy, terrain, on, cfg.noisy_contact, cfg.solver_loop)
             envs[terrain] = self.env(ecfg)
             meta["env_configs"][terrain] = ecfg.to_dict()
         for terrain, group in pools:
