@@ -12,6 +12,9 @@
 #                                                         # variant in $EVAL_FLAG_VARIANTS (default: XLA's
 #                                                         # defaults, then command buffers that include loops)
 #   bash scripts/gpu_session.sh best-flags                # the XLA_FLAGS of the fastest bench-eval variant
+#   bash scripts/gpu_session.sh bench-loop [ARGS...]      # noisy env rate with MJX's solver while_loop and the
+#                                                         # fixed-trip loop (mjx_biped/solver_loop.py), then
+#                                                         # bench/eval_throughput.py ARGS with the faster one
 # Everything is written under $OUT (the device tool brings it back). TRAIN_TIMEOUT (s, default 400) bounds a
 # training run; on timeout the latest checkpoint is exported (the log says how far it got).
 # Seen on an H100 machine (2026-12-14): with MUJOCO_GL=egl PYOPENGL_PLATFORM=egl exported, train.py died at import
@@ -97,5 +100,15 @@ PY
     awk '/^== XLA_FLAGS=/{f=substr($0, 14); gsub("\047", "", f)} /^total/{print $4, f}' \
       "$OUT/eval_throughput${BENCH_TAG:-}.txt" | sort -n | head -1 | cut -d' ' -f2-
     ;;
-  *) echo "usage: $0 bench-env | train [CONFIG [ARGS]] | best | bench-train [CONFIG] | eval CKPT... | bench-eval [ARGS] | best-flags" >&2; exit 2 ;;
+  bench-loop)   # LOOP_ENVS: batch sizes of the env rate (the first decides)
+    envs=${LOOP_ENVS:-4800 256}
+    timeout 170 python3 bench/env_throughput.py --num-envs $envs --steps 30 --terrain noisy \
+      --solver-loop while fixed 2>&1 | grep -v warp | tee "$OUT/env_solver_loop.txt"
+    loop=$(awk -v n="${envs%% *}" '$3==n {r[$2]=$4} END {print (r["fixed"]>r["while"]) ? "fixed" : "while"}' \
+      "$OUT/env_solver_loop.txt")
+    echo "== the grid with solver loop '$loop'" | tee "$OUT/eval_throughput_loop.txt"
+    timeout "${BENCH_TIMEOUT:-260}" python3 bench/eval_throughput.py --solver-loop "$loop" "$@" 2>&1 \
+      | grep -v warp | tee -a "$OUT/eval_throughput_loop.txt"
+    ;;
+  *) echo "usage: $0 bench-env | train [CONFIG [ARGS]] | best | bench-train [CONFIG] | eval CKPT... | bench-eval [ARGS] | best-flags | bench-loop [ARGS]" >&2; exit 2 ;;
 esac
