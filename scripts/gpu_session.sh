@@ -15,6 +15,8 @@
 #   bash scripts/gpu_session.sh bench-loop [ARGS...]      # noisy env rate with MJX's solver while_loop and the
 #                                                         # fixed-trip loop (mjx_biped/solver_loop.py), then
 #                                                         # bench/eval_throughput.py ARGS with the faster one
+#   bash scripts/gpu_session.sh bench-procs               # noisy env rate of 1, 2, 4 processes sharing the GPU
+#                                                         # (PROCS_ENVS environments split between them)
 # Everything is written under $OUT (the device tool brings it back). TRAIN_TIMEOUT (s, default 400) bounds a
 # training run; on timeout the latest checkpoint is exported (the log says how far it got).
 # Seen on an H100 machine (2026-12-14): with MUJOCO_GL=egl PYOPENGL_PLATFORM=egl exported, train.py died at import
@@ -110,5 +112,25 @@ PY
     timeout "${BENCH_TIMEOUT:-260}" python3 bench/eval_throughput.py --solver-loop "$loop" "$@" 2>&1 \
       | grep -v warp | tee -a "$OUT/eval_throughput_loop.txt"
     ;;
-  *) echo "usage: $0 bench-env | train [CONFIG [ARGS]] | best | bench-train [CONFIG] | eval CKPT... | bench-eval [ARGS] | best-flags | bench-loop [ARGS]" >&2; exit 2 ;;
+  bench-procs)   # does a second process fill the GPU's idle time between one process's small kernels?
+    envs=${PROCS_ENVS:-4800}
+    for p in ${PROCS_LIST:-1 2 4}; do
+      n=$((envs / p)); frac=$(python3 -c "print(round(0.8 / $p, 3))")
+      t0=$(date +%s.%N)
+      for i in $(seq "$p"); do
+        XLA_PYTHON_CLIENT_MEM_FRACTION=$frac timeout 240 python3 bench/env_throughput.py --num-envs "$n" \
+          --steps "${PROCS_STEPS:-300}" --terrain noisy > "$OUT/env_procs_${p}_$i.txt" 2>&1 &
+      done
+      wait
+      python3 - "$OUT" "$p" "$n" "$t0" <<'PY' | tee -a "$OUT/env_procs.txt"
+import glob, sys, time
+out, p, n, t0 = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4])
+rates = [float(l.split()[3]) for f in sorted(glob.glob(f"{out}/env_procs_{p}_*.txt"))
+         for l in open(f) if l.split()[:1] == ["noisy/planes"]]
+print(f"{p} processes x {n} envs: env steps/s per process {[round(r) for r in rates]}, sum {sum(rates):.0f} "
+      f"(an upper bound: the timed windows overlap only roughly), block wall {time.time() - t0:.0f} s")
+PY
+    done
+    ;;
+  *) echo "usage: $0 bench-env | train [CONFIG [ARGS]] | best | bench-train [CONFIG] | eval CKPT... | bench-eval [ARGS] | best-flags | bench-loop [ARGS] | bench-procs" >&2; exit 2 ;;
 esac
