@@ -49,6 +49,9 @@ def parse_args(argv=None):
                         "(auto: on a GPU; see mjx_biped.eval.suite)")
     p.add_argument("--shrink", choices=("auto", "on", "off"), default="auto",
                    help="shrink a pool's batch as its trials finish (auto: on a GPU; one compilation per size)")
+    p.add_argument("--solver-loop", choices=("while", "fixed"), default="while",
+                   help="MJX's solver iterations as its while_loop (default) or a fixed-trip scan with the same "
+                        "result and no GPU predicate reads (see mjx_biped.solver_loop)")
     p.add_argument("--compile-cache", metavar="DIR",
                    help="persistent XLA compilation cache: a second evaluation of the same setup skips compiling")
     return p.parse_args(argv)
@@ -141,7 +144,7 @@ def main(argv=None) -> int:
     cfg = suite.EvalConfig(demos=demos, quick=args.quick, trials=args.trials, seed=args.seed,
                            max_batch=args.max_batch, progress=not args.no_progress,
                            noisy_contact=args.noisy_contact, merge_table=suite.TRISTATE[args.merge_table],
-                           shrink=suite.TRISTATE[args.shrink])
+                           shrink=suite.TRISTATE[args.shrink], solver_loop=args.solver_loop)
     try:
         cfg = cfg.resolved()
     except ValueError as e:
