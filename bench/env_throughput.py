@@ -17,7 +17,6 @@ Prints a table: num_envs, env steps/s, raw steps/s (both in 10 ms control steps)
 from __future__ import annotations
 
 import argparse
-import contextlib
 import time
 
 import jax
@@ -60,8 +59,7 @@ def bench(num_envs: int, steps: int, terrain: str, torso_actuation: str,
             def sub(d, _):
                 return mjx.step(m, d), None
             d = d.replace(ctrl=a * env._max_torque)
-            with (solver_loop_lib.fixed_trips(m.opt.iterations) if solver_loop == "fixed"
-                  else contextlib.nullcontext()):
+            with solver_loop_lib.loop(solver_loop, m.opt.iterations):
                 return jax.lax.scan(sub, d, None, length=n_sub)[0], None
         return jax.lax.scan(lambda d, a: jax.vmap(ctrl_step)(d, a), data, actions)[0].qpos
 
@@ -77,7 +75,7 @@ def main() -> None:
     p.add_argument("--terrain", nargs="+", default=["plane"], choices=["plane", "noisy"])
     p.add_argument("--noisy-contact", nargs="+", default=["planes"], choices=["planes", "hfield"],
                    help="contact models of the noisy terrain to time (EnvConfig.noisy_contact)")
-    p.add_argument("--solver-loop", nargs="+", default=["while"], choices=["while", "fixed"],
+    p.add_argument("--solver-loop", nargs="+", default=["while"], choices=solver_loop_lib.LOOPS,
                    help="MJX solver loops to time (EnvConfig.solver_loop, mjx_biped.solver_loop)")
     p.add_argument("--torso-actuation", default="world", choices=["world", "none"])
     a = p.parse_args()

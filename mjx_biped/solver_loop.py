@@ -23,6 +23,7 @@ import jax
 import jax.numpy as jnp
 from mujoco.mjx._src import solver as _solver
 
+LOOPS = ("while", "fixed")          # EnvConfig.solver_loop: MJX's own loop | fixed_trips
 _local = threading.local()
 
 
@@ -74,3 +75,11 @@ def fixed_trips(trips: int):
         yield
     finally:
         _local.trips = before
+
+
+def loop(mode: str, trips: int):
+    """The block to trace physics steps in for ``EnvConfig.solver_loop`` = ``mode`` (one of ``LOOPS``):
+    ``fixed_trips(trips)`` for "fixed", nothing for "while"."""
+    if mode not in LOOPS:
+        raise ValueError(f"solver_loop={mode!r}: expected one of {LOOPS}")
+    return fixed_trips(trips) if mode == "fixed" else contextlib.nullcontext()

@@ -32,7 +32,6 @@ termination), ``time_s``, ``speed_cmd_mps``, ``speed_knots_mps``, ``ramp_rad``, 
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 from typing import Optional
 
@@ -307,9 +306,7 @@ class BipedEnv(Env):
             d = mjx.step(m_now, d.replace(ctrl=tau))
             return (d, tau), None
 
-        loop = (solver_loop.fixed_trips(m.opt.iterations) if cfg.solver_loop == "fixed"
-                else contextlib.nullcontext())
-        with loop:
+        with solver_loop.loop(cfg.solver_loop, m.opt.iterations):
             (data, tau), _ = jax.lax.scan(substep, (data0, info["tau_nm"]), None, length=cfg.n_substeps)
 
         time_s = info["time_s"] + cfg.ctrl_dt_s

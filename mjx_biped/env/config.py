@@ -26,6 +26,7 @@ from typing import Optional
 import numpy as np
 
 from mjx_biped import model as model_lib
+from mjx_biped import solver_loop as solver_loop_lib
 from mjx_biped import terrain as terrain_lib
 
 REWARD_PRESETS = ("paper", "authors")
@@ -161,8 +162,8 @@ class EnvConfig:
             fail("noisy_resolution_m", self.noisy_resolution_m, f"one of {terrain_lib.RESOLUTIONS_M}")
         if self.noisy_contact not in terrain_lib.NOISY_CONTACTS:
             fail("noisy_contact", self.noisy_contact, f"one of {terrain_lib.NOISY_CONTACTS} (see mjx_biped.terrain)")
-        if self.solver_loop not in ("while", "fixed"):
-            fail("solver_loop", self.solver_loop, "'while' (MJX's loop) or 'fixed' (see mjx_biped.solver_loop)")
+        if self.solver_loop not in solver_loop_lib.LOOPS:
+            fail("solver_loop", self.solver_loop, f"one of {solver_loop_lib.LOOPS} (see mjx_biped.solver_loop)")
         lo, hi = terrain_lib.AMPLITUDE_RANGE_M
         if not lo <= self.noisy_amplitude_m <= hi:
             fail("noisy_amplitude_m", self.noisy_amplitude_m, f"an amplitude in [{lo}, {hi}] m")

@@ -244,8 +244,8 @@ class Rollout:
             first = np.zeros(B, np.float32)
             r = {k: np.swapaxes(v, 0, 1) for k, v in _host(r, keep).items()}      # [B, S, ...]
             t_host = time.perf_counter()                 # from here to the next dispatch the device idles
-            segment_log.append((B, int((slot_trial >= 0).sum()), t_host - t_seg))
             act = np.flatnonzero(slot_trial >= 0)
+            segment_log.append((B, act.size, t_host - t_seg))
             rows = slot_trial[act]
             T_rows = t_T[rows]
             cols = slot_t[act, None] + 1 + np.arange(S)[None]                    # [A, S]
