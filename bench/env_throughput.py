@@ -8,15 +8,19 @@ constant controls, so the ratio env/raw is the overhead of everything but the ph
     python bench/env_throughput.py --num-envs 1024 8192 32768 --steps 50 --terrain plane
     python bench/env_throughput.py --terrain plane noisy --noisy-contact planes hfield   # the contact models
     python bench/env_throughput.py --solver-loop while fixed        # MJX's solver loop against a fixed trip count
+    python bench/env_throughput.py --no-raw --trace /tmp/trace      # env rate only, plus a profiler trace per row
 
 Prints a table: num_envs, env steps/s, raw steps/s (both in 10 ms control steps), ratio, and the raw rate in
-1 ms physics steps. Timings exclude compilation; each row runs
-``--steps`` control steps inside one jitted ``lax.scan`` after a warm-up call.
+1 ms physics steps, and the milliseconds per control step of the environment. Timings exclude compilation; each
+row runs ``--steps`` control steps inside one jitted ``lax.scan`` after a warm-up call. ``--trace DIR`` records
+one more environment rollout per row with ``jax.profiler.trace`` (TensorBoard/XProf format) into
+``DIR/<terrain>_<loop>_<num_envs>``; ``XLA_FLAGS`` in the environment is printed in the header.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import jax
@@ -37,7 +41,9 @@ def _time(fn, *args, repeats: int = 2) -> float:
 
 
 def bench(num_envs: int, steps: int, terrain: str, torso_actuation: str,
-          noisy_contact: str = "planes", solver_loop: str = "while") -> tuple[float, float]:
+          noisy_contact: str = "planes", solver_loop: str = "while", raw: bool = True,
+          trace_dir: str | None = None) -> tuple[float, float]:
+    """(env, raw) control steps per second; raw is NaN with ``raw=False``."""
     env = BipedEnv(terrain=terrain, torso_actuation=torso_actuation, noisy_contact=noisy_contact,
                    solver_loop=solver_loop)
     state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), num_envs))
@@ -64,7 +70,10 @@ def bench(num_envs: int, steps: int, terrain: str, torso_actuation: str,
         return jax.lax.scan(lambda d, a: jax.vmap(ctrl_step)(d, a), data, actions)[0].qpos
 
     t_env = _time(env_rollout, state, actions)
-    t_raw = _time(raw_rollout, state.pipeline_state, actions)
+    if trace_dir:
+        with jax.profiler.trace(trace_dir):
+            jax.block_until_ready(env_rollout(state, actions))
+    t_raw = _time(raw_rollout, state.pipeline_state, actions) if raw else float("nan")
     return num_envs * steps / t_env, num_envs * steps / t_raw
 
 
@@ -78,22 +87,26 @@ def main() -> None:
     p.add_argument("--solver-loop", nargs="+", default=["while"], choices=solver_loop_lib.LOOPS,
                    help="MJX solver loops to time (EnvConfig.solver_loop, mjx_biped.solver_loop)")
     p.add_argument("--torso-actuation", default="world", choices=["world", "none"])
+    p.add_argument("--no-raw", action="store_true", help="time the environment only (half the compilations)")
+    p.add_argument("--trace", metavar="DIR", help="also record a profiler trace of one rollout per row")
     a = p.parse_args()
     print(f"device: {jax.devices()[0].device_kind} ({jax.default_backend()}), "
-          f"torso_actuation={a.torso_actuation}, {a.steps} control steps x 10 physics steps")
+          f"torso_actuation={a.torso_actuation}, {a.steps} control steps x 10 physics steps, "
+          f"XLA_FLAGS={os.environ.get('XLA_FLAGS', '')!r}")
     print("raw = mjx.step of the environment's model as built (noisy planes: the planes unposed, i.e. flat)")
     print(f"{'terrain':>14} {'loop':>6} {'num_envs':>9} {'env steps/s':>13} {'raw steps/s':>13} {'ratio':>7} "
-          f"{'raw physics steps/s':>20}")
+          f"{'raw physics steps/s':>20} {'env ms/step':>12}")
     n_sub = 10
     cases = [(t, c, lp) for t in a.terrain for c in (a.noisy_contact if t == "noisy" else ["-"])
              for lp in a.solver_loop]
     for n in a.num_envs:
         for terrain, contact, loop in cases:
-            env_sps, raw_sps = bench(n, a.steps, terrain, a.torso_actuation,
-                                     contact if terrain == "noisy" else "planes", loop)
             name = terrain if terrain == "plane" else f"noisy/{contact}"
+            trace = os.path.join(a.trace, f"{name.replace('/', '_')}_{loop}_{n}") if a.trace else None
+            env_sps, raw_sps = bench(n, a.steps, terrain, a.torso_actuation,
+                                     contact if terrain == "noisy" else "planes", loop, not a.no_raw, trace)
             print(f"{name:>14} {loop:>6} {n:>9d} {env_sps:>13.0f} {raw_sps:>13.0f} {env_sps / raw_sps:>7.2f} "
-                  f"{raw_sps * n_sub:>20.0f}", flush=True)
+                  f"{raw_sps * n_sub:>20.0f} {1e3 * n / env_sps:>12.2f}", flush=True)
 
 
 if __name__ == "__main__":

@@ -12,9 +12,11 @@
 #                                                         # variant in $EVAL_FLAG_VARIANTS (default: XLA's
 #                                                         # defaults, then command buffers that include loops)
 #   bash scripts/gpu_session.sh best-flags                # the XLA_FLAGS of the fastest bench-eval variant
-#   bash scripts/gpu_session.sh bench-loop [ARGS...]      # noisy env rate with MJX's solver while_loop and the
-#                                                         # fixed-trip loop (mjx_biped/solver_loop.py), then
-#                                                         # bench/eval_throughput.py ARGS with the faster one
+#   bash scripts/gpu_session.sh bench-step                # what a noisy control step costs: MJX's solver
+#                                                         # while_loop against the fixed-trip loop
+#                                                         # (mjx_biped/solver_loop.py) under XLA's defaults, with
+#                                                         # command buffers, with command buffers unrolling loops;
+#                                                         # then profiler traces summarised per stream
 #   bash scripts/gpu_session.sh bench-procs               # noisy env rate of 1, 2, 4 processes sharing the GPU
 #                                                         # (PROCS_ENVS environments split between them)
 # Everything is written under $OUT (the device tool brings it back). TRAIN_TIMEOUT (s, default 400) bounds a
@@ -102,15 +104,23 @@ PY
     awk '/^== XLA_FLAGS=/{f=substr($0, 14); gsub("\047", "", f)} /^total/{print $4, f}' \
       "$OUT/eval_throughput${BENCH_TAG:-}.txt" | sort -n | head -1 | cut -d' ' -f2-
     ;;
-  bench-loop)   # LOOP_ENVS: batch sizes of the env rate (the first decides)
-    envs=${LOOP_ENVS:-4800 256}
-    timeout 170 python3 bench/env_throughput.py --num-envs $envs --steps 30 --terrain noisy \
-      --solver-loop while fixed 2>&1 | grep -v warp | tee "$OUT/env_solver_loop.txt"
-    loop=$(awk -v n="${envs%% *}" '$3==n {r[$2]=$4} END {print (r["fixed"]>r["while"]) ? "fixed" : "while"}' \
-      "$OUT/env_solver_loop.txt")
-    echo "== the grid with solver loop '$loop'" | tee "$OUT/eval_throughput_loop.txt"
-    timeout "${BENCH_TIMEOUT:-260}" python3 bench/eval_throughput.py --solver-loop "$loop" "$@" 2>&1 \
-      | grep -v warp | tee -a "$OUT/eval_throughput_loop.txt"
+  bench-step)   # STEP_ENVS: batch sizes; STEP_STEPS: control steps per timed rollout
+    envs=${STEP_ENVS:-4800 256}; n=${STEP_STEPS:-30}
+    cb="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL"
+    timeout 150 python3 bench/env_throughput.py --num-envs $envs --steps "$n" --terrain noisy --no-raw \
+      --solver-loop while fixed 2>&1 | grep -v warp | tee "$OUT/step_cost.txt"
+    XLA_FLAGS="$cb" timeout 100 python3 bench/env_throughput.py --num-envs $envs --steps "$n" --terrain noisy \
+      --no-raw --solver-loop fixed 2>&1 | grep -v warp | tee -a "$OUT/step_cost.txt"
+    XLA_FLAGS="$cb --xla_gpu_command_buffer_unroll_loops=true" timeout 150 python3 bench/env_throughput.py \
+      --num-envs $envs --steps "$n" --terrain noisy --no-raw --solver-loop fixed 2>&1 | grep -v warp \
+      | tee -a "$OUT/step_cost.txt"
+    rm -rf /tmp/traces
+    timeout 100 python3 bench/env_throughput.py --num-envs $envs --steps 5 --terrain noisy --no-raw \
+      --solver-loop while fixed --trace /tmp/traces 2>&1 | grep -v warp | tee -a "$OUT/step_cost.txt"
+    for d in /tmp/traces/*; do
+      python3 bench/trace_summary.py "$d" --steps 5 >> "$OUT/step_traces.txt" 2>&1
+    done
+    tail -n 40 "$OUT/step_traces.txt"
     ;;
   bench-procs)   # does a second process fill the GPU's idle time between one process's small kernels?
     envs=${PROCS_ENVS:-4800}
@@ -119,7 +129,8 @@ PY
       t0=$(date +%s.%N)
       for i in $(seq "$p"); do
         XLA_PYTHON_CLIENT_MEM_FRACTION=$frac timeout 240 python3 bench/env_throughput.py --num-envs "$n" \
-          --steps "${PROCS_STEPS:-300}" --terrain noisy > "$OUT/env_procs_${p}_$i.txt" 2>&1 &
+          --steps "${PROCS_STEPS:-300}" --terrain noisy --no-raw \
+          --solver-loop "${PROCS_LOOP:-while}" > "$OUT/env_procs_${p}_$i.txt" 2>&1 &
       done
       wait
       python3 - "$OUT" "$p" "$n" "$t0" <<'PY' | tee -a "$OUT/env_procs.txt"
@@ -132,5 +143,5 @@ print(f"{p} processes x {n} envs: env steps/s per process {[round(r) for r in ra
 PY
     done
     ;;
-  *) echo "usage: $0 bench-env | train [CONFIG [ARGS]] | best | bench-train [CONFIG] | eval CKPT... | bench-eval [ARGS] | best-flags | bench-loop [ARGS] | bench-procs" >&2; exit 2 ;;
+  *) echo "usage: $0 bench-env | train [CONFIG [ARGS]] | best | bench-train [CONFIG] | eval CKPT... | bench-eval [ARGS] | best-flags | bench-step | bench-procs" >&2; exit 2 ;;
 esac
