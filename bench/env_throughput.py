@@ -8,6 +8,7 @@ constant controls, so the ratio env/raw is the overhead of everything but the ph
     python bench/env_throughput.py --num-envs 1024 8192 32768 --steps 50 --terrain plane
     python bench/env_throughput.py --terrain plane noisy --noisy-contact planes hfield   # the contact models
     python bench/env_throughput.py --solver-loop while fixed        # MJX's solver loop against a fixed trip count
+    python bench/env_throughput.py --solver-cholesky xla unrolled   # MJX's Newton solve against the unrolled one
     python bench/env_throughput.py --no-raw --trace /tmp/trace      # env rate only, plus a profiler trace per row
 
 Prints a table: num_envs, env steps/s, raw steps/s (both in 10 ms control steps), ratio, and the raw rate in
@@ -26,7 +27,7 @@ import time
 import jax
 from mujoco import mjx
 
-from mjx_biped import solver_loop as solver_loop_lib
+from mjx_biped import mjx_solver
 from mjx_biped.env import BipedEnv
 
 
@@ -42,10 +43,10 @@ def _time(fn, *args, repeats: int = 2) -> float:
 
 def bench(num_envs: int, steps: int, terrain: str, torso_actuation: str,
           noisy_contact: str = "planes", solver_loop: str = "while", raw: bool = True,
-          trace_dir: str | None = None) -> tuple[float, float]:
+          trace_dir: str | None = None, solver_cholesky: str = "xla") -> tuple[float, float]:
     """(env, raw) control steps per second; raw is NaN with ``raw=False``."""
     env = BipedEnv(terrain=terrain, torso_actuation=torso_actuation, noisy_contact=noisy_contact,
-                   solver_loop=solver_loop)
+                   solver_loop=solver_loop, solver_cholesky=solver_cholesky)
     state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), num_envs))
     actions = 0.1 * jax.random.normal(jax.random.PRNGKey(1), (steps, num_envs, env.action_size))
 
@@ -65,7 +66,7 @@ def bench(num_envs: int, steps: int, terrain: str, torso_actuation: str,
             def sub(d, _):
                 return mjx.step(m, d), None
             d = d.replace(ctrl=a * env._max_torque)
-            with solver_loop_lib.loop(solver_loop, m.opt.iterations):
+            with mjx_solver.patched(solver_loop, solver_cholesky, m.opt.iterations):
                 return jax.lax.scan(sub, d, None, length=n_sub)[0], None
         return jax.lax.scan(lambda d, a: jax.vmap(ctrl_step)(d, a), data, actions)[0].qpos
 
@@ -84,8 +85,10 @@ def main() -> None:
     p.add_argument("--terrain", nargs="+", default=["plane"], choices=["plane", "noisy"])
     p.add_argument("--noisy-contact", nargs="+", default=["planes"], choices=["planes", "hfield"],
                    help="contact models of the noisy terrain to time (EnvConfig.noisy_contact)")
-    p.add_argument("--solver-loop", nargs="+", default=["while"], choices=solver_loop_lib.LOOPS,
-                   help="MJX solver loops to time (EnvConfig.solver_loop, mjx_biped.solver_loop)")
+    p.add_argument("--solver-loop", nargs="+", default=["while"], choices=mjx_solver.LOOPS,
+                   help="MJX solver loops to time (EnvConfig.solver_loop, mjx_biped.mjx_solver)")
+    p.add_argument("--solver-cholesky", nargs="+", default=["xla"], choices=mjx_solver.CHOLESKY,
+                   help="Newton-step solves to time (EnvConfig.solver_cholesky, mjx_biped.mjx_solver)")
     p.add_argument("--torso-actuation", default="world", choices=["world", "none"])
     p.add_argument("--no-raw", action="store_true", help="time the environment only (half the compilations)")
     p.add_argument("--trace", metavar="DIR", help="also record a profiler trace of one rollout per row")
@@ -94,20 +97,19 @@ def main() -> None:
           f"torso_actuation={a.torso_actuation}, {a.steps} control steps x 10 physics steps, "
           f"XLA_FLAGS={os.environ.get('XLA_FLAGS', '')!r}")
     print("raw = mjx.step of the environment's model as built (noisy planes: the planes unposed, i.e. flat)")
-    print(f"{'terrain':>14} {'loop':>6} {'num_envs':>9} {'env steps/s':>13} {'raw steps/s':>13} {'ratio':>7} "
-          f"{'raw physics steps/s':>20} {'env ms/step':>12}")
+    print(f"{'terrain':>14} {'loop':>6} {'cholesky':>9} {'num_envs':>9} {'env steps/s':>13} {'raw steps/s':>13} "
+          f"{'ratio':>7} {'raw physics steps/s':>20} {'env ms/step':>12}")
     n_sub = 10
-    cases = [(t, c, lp) for t in a.terrain for c in (a.noisy_contact if t == "noisy" else ["-"])
-             for lp in a.solver_loop]
+    cases = [(t, c, lp, ch) for t in a.terrain for c in (a.noisy_contact if t == "noisy" else ["-"])
+             for lp in a.solver_loop for ch in a.solver_cholesky]
     for n in a.num_envs:
-        for terrain, contact, loop in cases:
+        for terrain, contact, loop, chol in cases:
             name = terrain if terrain == "plane" else f"noisy/{contact}"
-            trace = os.path.join(a.trace, f"{name.replace('/', '_')}_{loop}_{n}") if a.trace else None
+            trace = os.path.join(a.trace, f"{name.replace('/', '_')}_{loop}_{chol}_{n}") if a.trace else None
             env_sps, raw_sps = bench(n, a.steps, terrain, a.torso_actuation,
-                                     contact if terrain == "noisy" else "planes", loop, not a.no_raw, trace)
-            print(f"{name:>14} {loop:>6} {n:>9d} {env_sps:>13.0f} {raw_sps:>13.0f} {env_sps / raw_sps:>7.2f} "
-                  f"{raw_sps * n_sub:>20.0f} {1e3 * n / env_sps:>12.2f}", flush=True)
-
+                                     contact if terrain == "noisy" else "planes", loop, not a.no_raw, trace, chol)
+            print(f"{name:>14} {loop:>6} {chol:>9} {n:>9d} {env_sps:>13.0f} {raw_sps:>13.0f} "
+                  f"{env_sps / raw_sps:>7.2f} {raw_sps * n_sub:>20.0f} {1e3 * n / env_sps:>12.2f}", flush=True)
 
 if __name__ == "__main__":
     main()

@@ -48,7 +48,9 @@ def main(argv=None) -> int:
     p.add_argument("--shrink", choices=("auto", "on", "off"), default="auto",
                    help="shrink pools as trials finish (auto: on a GPU)")
     p.add_argument("--solver-loop", choices=("while", "fixed"), default="while",
-                   help="MJX's solver loop (EnvConfig.solver_loop, mjx_biped.solver_loop)")
+                   help="MJX's solver loop (EnvConfig.solver_loop, mjx_biped.mjx_solver)")
+    p.add_argument("--solver-cholesky", choices=("xla", "unrolled"), default="xla",
+                   help="the Newton-step solve (EnvConfig.solver_cholesky, mjx_biped.mjx_solver)")
     p.add_argument("--compile-cache", metavar="DIR", help="persistent XLA compilation cache")
     args = p.parse_args(argv)
     if args.compile_cache:
@@ -63,7 +65,8 @@ def main(argv=None) -> int:
                            segment_steps=args.segment_steps, progress=False, early_stop=early,
                            share_batch=not args.no_share_batch, noisy_contact=args.noisy_contact,
                            merge_table=suite.TRISTATE[args.merge_table],
-                           shrink=suite.TRISTATE[args.shrink], solver_loop=args.solver_loop).resolved()
+                           shrink=suite.TRISTATE[args.shrink], solver_loop=args.solver_loop,
+                           solver_cholesky=args.solver_cholesky).resolved()
     ev = suite.Evaluator(cfg, log=lambda *a: None)
     if args.duration_s is not None:
         import dataclasses
@@ -72,7 +75,8 @@ def main(argv=None) -> int:
         print(f"NOTE: every demo shortened to {args.duration_s} s (per-step cost measurement, not the real grid)")
     print(f"device: {jax.devices()[0].device_kind} ({jax.default_backend()}), policy: {pol.label}, "
           f"early stop: {early}, segment: {args.segment_steps} steps, noisy contact: {args.noisy_contact}, "
-          f"merge table: {cfg.merge_table}, shrink: {cfg.shrink}, solver loop: {cfg.solver_loop}", flush=True)
+          f"merge table: {cfg.merge_table}, shrink: {cfg.shrink}, solver loop: {cfg.solver_loop}, "
+          f"cholesky: {cfg.solver_cholesky}", flush=True)
     t = time.perf_counter()
     cold = ev.evaluate(pol)
     t_cold = time.perf_counter() - t

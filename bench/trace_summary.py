@@ -6,7 +6,8 @@ TRACE_DIR is what ``bench/env_throughput.py --trace`` (or any ``jax.profiler.tra
 ``*.trace.json.gz`` under it is read. For every thread of every process (on a GPU: the host threads, and one
 "thread" per device stream whose events are kernels and copies) it prints the number of events, the busy time
 (the union of the events' intervals, so nested events count once), the span from first start to last end and
-busy / span, then the ``--top`` event names by summed duration of the busiest device thread. With ``--steps``
+busy / span, then the ``--top`` event names by summed duration of the busiest device thread, with how often
+each ran. With ``--steps``
 (the control steps the traced rollout ran) counts and times are also given per control step.
 """
 
@@ -38,11 +39,13 @@ def summarise(trace_dir: str, steps: int = 0, top: int = 12) -> str:
                if e.get("ph") == "M" and e.get("name") == "thread_name"}
     spans = collections.defaultdict(list)
     names = collections.defaultdict(collections.Counter)
+    counts = collections.defaultdict(collections.Counter)
     for e in events:
         if e.get("ph") == "X" and "dur" in e:
             key = (e["pid"], e.get("tid"))
             spans[key].append((e["ts"], e["ts"] + e["dur"]))
             names[key][e["name"]] += e["dur"]
+            counts[key][e["name"]] += 1
     per = f"{'events/step':>12} {'busy ms/step':>13}" if steps else ""
     lines = [f"trace {files[-1]}", f"{'process / thread':<58} {'events':>8} {'busy ms':>9} {'span ms':>9} "
                                    f"{'busy/span':>9} {per}"]
@@ -56,9 +59,11 @@ def summarise(trace_dir: str, steps: int = 0, top: int = 12) -> str:
     if device:
         busiest = max(device, key=lambda k: len(spans[k]))
         lines.append(f"top {top} event names of {procs[busiest[0]]} / {threads.get(busiest, busiest[1])}, "
-                     f"summed ms{' (and per control step)' if steps else ''}:")
+                     f"summed ms{' (and per control step)' if steps else ''}, launches{' per step' if steps else ''}:")
         for name, dur_us in names[busiest].most_common(top):
-            lines.append(f"  {dur_us / 1e3:>9.2f}{f' {dur_us / 1e3 / steps:>8.3f}' if steps else ''}  {name[:100]}")
+            k = counts[busiest][name]
+            lines.append(f"  {dur_us / 1e3:>9.2f}{f' {dur_us / 1e3 / steps:>8.3f}' if steps else ''} "
+                         f"{k / (steps or 1):>7.0f}  {name[:90]}")
     return "\n".join(lines)
 
 

@@ -12,13 +12,10 @@
 #                                                         # variant in $EVAL_FLAG_VARIANTS (default: XLA's
 #                                                         # defaults, then command buffers that include loops)
 #   bash scripts/gpu_session.sh best-flags                # the XLA_FLAGS of the fastest bench-eval variant
-#   bash scripts/gpu_session.sh bench-step                # what a noisy control step costs: MJX's solver
-#                                                         # while_loop against the fixed-trip loop
-#                                                         # (mjx_biped/solver_loop.py) under XLA's defaults, with
-#                                                         # command buffers, with command buffers unrolling loops;
-#                                                         # then profiler traces summarised per stream
-#   bash scripts/gpu_session.sh bench-procs               # noisy env rate of 1, 2, 4 processes sharing the GPU
-#                                                         # (PROCS_ENVS environments split between them)
+#   bash scripts/gpu_session.sh bench-step                # what a noisy control step costs with MJX's solver
+#                                                         # as is and with mjx_biped/mjx_solver.py's unrolled
+#                                                         # Newton solve; STEP_CB=1 adds command buffers that
+#                                                         # unroll loops, STEP_TRACE=1 profiler traces
 # Everything is written under $OUT (the device tool brings it back). TRAIN_TIMEOUT (s, default 400) bounds a
 # training run; on timeout the latest checkpoint is exported (the log says how far it got).
 # Seen on an H100 machine (2026-12-14): with MUJOCO_GL=egl PYOPENGL_PLATFORM=egl exported, train.py died at import
@@ -106,42 +103,23 @@ PY
     ;;
   bench-step)   # STEP_ENVS: batch sizes; STEP_STEPS: control steps per timed rollout
     envs=${STEP_ENVS:-4800 256}; n=${STEP_STEPS:-30}
-    cb="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL"
     timeout 150 python3 bench/env_throughput.py --num-envs $envs --steps "$n" --terrain noisy --no-raw \
-      --solver-loop while fixed 2>&1 | grep -v warp | tee "$OUT/step_cost.txt"
-    XLA_FLAGS="$cb" timeout 100 python3 bench/env_throughput.py --num-envs $envs --steps "$n" --terrain noisy \
-      --no-raw --solver-loop fixed 2>&1 | grep -v warp | tee -a "$OUT/step_cost.txt"
-    XLA_FLAGS="$cb --xla_gpu_command_buffer_unroll_loops=true" timeout 150 python3 bench/env_throughput.py \
-      --num-envs $envs --steps "$n" --terrain noisy --no-raw --solver-loop fixed 2>&1 | grep -v warp \
-      | tee -a "$OUT/step_cost.txt"
-    rm -rf /tmp/traces
-    timeout 100 python3 bench/env_throughput.py --num-envs $envs --steps 5 --terrain noisy --no-raw \
-      --solver-loop while fixed --trace /tmp/traces 2>&1 | grep -v warp | tee -a "$OUT/step_cost.txt"
-    for d in /tmp/traces/*; do
-      python3 bench/trace_summary.py "$d" --steps 5 >> "$OUT/step_traces.txt" 2>&1
-    done
-    tail -n 40 "$OUT/step_traces.txt"
-    ;;
-  bench-procs)   # does a second process fill the GPU's idle time between one process's small kernels?
-    envs=${PROCS_ENVS:-4800}
-    for p in ${PROCS_LIST:-1 2 4}; do
-      n=$((envs / p)); frac=$(python3 -c "print(round(0.8 / $p, 3))")
-      t0=$(date +%s.%N)
-      for i in $(seq "$p"); do
-        XLA_PYTHON_CLIENT_MEM_FRACTION=$frac timeout 240 python3 bench/env_throughput.py --num-envs "$n" \
-          --steps "${PROCS_STEPS:-300}" --terrain noisy --no-raw \
-          --solver-loop "${PROCS_LOOP:-while}" > "$OUT/env_procs_${p}_$i.txt" 2>&1 &
+      --solver-cholesky xla unrolled 2>&1 | grep -v warp | tee "$OUT/step_cost.txt"
+    if [ "${STEP_CB:-0}" = 1 ]; then
+      cb="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL"
+      XLA_FLAGS="$cb --xla_gpu_command_buffer_unroll_loops=true" timeout 150 python3 bench/env_throughput.py \
+        --num-envs $envs --steps "$n" --terrain noisy --no-raw --solver-loop fixed --solver-cholesky xla unrolled \
+        2>&1 | grep -v warp | tee -a "$OUT/step_cost.txt"
+    fi
+    if [ "${STEP_TRACE:-0}" = 1 ]; then
+      rm -rf /tmp/traces
+      timeout 100 python3 bench/env_throughput.py --num-envs $envs --steps 5 --terrain noisy --no-raw \
+        --solver-cholesky xla unrolled --trace /tmp/traces 2>&1 | grep -v warp | tee -a "$OUT/step_cost.txt"
+      for d in /tmp/traces/*; do
+        python3 bench/trace_summary.py "$d" --steps 5 >> "$OUT/step_traces.txt" 2>&1
       done
-      wait
-      python3 - "$OUT" "$p" "$n" "$t0" <<'PY' | tee -a "$OUT/env_procs.txt"
-import glob, sys, time
-out, p, n, t0 = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4])
-rates = [float(l.split()[3]) for f in sorted(glob.glob(f"{out}/env_procs_{p}_*.txt"))
-         for l in open(f) if l.split()[:1] == ["noisy/planes"]]
-print(f"{p} processes x {n} envs: env steps/s per process {[round(r) for r in rates]}, sum {sum(rates):.0f} "
-      f"(an upper bound: the timed windows overlap only roughly), block wall {time.time() - t0:.0f} s")
-PY
-    done
+      tail -n 40 "$OUT/step_traces.txt"
+    fi
     ;;
-  *) echo "usage: $0 bench-env | train [CONFIG [ARGS]] | best | bench-train [CONFIG] | eval CKPT... | bench-eval [ARGS] | best-flags | bench-step | bench-procs" >&2; exit 2 ;;
+  *) echo "usage: $0 bench-env | train [CONFIG [ARGS]] | best | bench-train [CONFIG] | eval CKPT... | bench-eval [ARGS] | best-flags | bench-step" >&2; exit 2 ;;
 esac

@@ -42,7 +42,7 @@ from brax.envs.base import Env, State
 from mujoco import mjx
 
 from mjx_biped import model as model_lib
-from mjx_biped import solver_loop
+from mjx_biped import mjx_solver
 from mjx_biped import terrain as terrain_lib
 from mjx_biped.env import observation as obs_lib
 from mjx_biped.env import rewards as rew
@@ -306,7 +306,7 @@ class BipedEnv(Env):
             d = mjx.step(m_now, d.replace(ctrl=tau))
             return (d, tau), None
 
-        with solver_loop.loop(cfg.solver_loop, m.opt.iterations):
+        with mjx_solver.patched(cfg.solver_loop, cfg.solver_cholesky, m.opt.iterations):
             (data, tau), _ = jax.lax.scan(substep, (data0, info["tau_nm"]), None, length=cfg.n_substeps)
 
         time_s = info["time_s"] + cfg.ctrl_dt_s

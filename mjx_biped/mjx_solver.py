@@ -1,0 +1,150 @@
+"""Two optional replacements inside MJX's constraint solver (``mujoco.mjx._src.solver``), both off by default.
+
+``EnvConfig.solver_loop`` — the solver's iteration loop:
+  "while" (MJX's): a ``jax.lax.while_loop`` of at most ``opt.iterations`` (8 in ``assets/biped.xml``) Newton
+  iterations that stops once the cost stops improving. Under ``vmap`` it runs until the last environment has
+  converged, and on a GPU XLA reads its predicate back to the host before every iteration.
+  "fixed": a ``lax.scan`` of exactly ``opt.iterations`` iterations in which an environment whose loop would have
+  stopped keeps its value (``where(cond, body(x), x)``): the iterations the batched ``while_loop`` applies, so
+  the same result, with no predicate read back (XLA knows the trip count); it costs the iterations a converged
+  batch would have skipped.
+
+``EnvConfig.solver_cholesky`` — the Newton step's linear solve ``H x = g`` (H = M + J' D J, nv x nv, SPD):
+  "xla" (MJX's): ``jax.scipy.linalg.cho_factor`` / ``cho_solve``; on a GPU a batched cuSOLVER ``potrf`` and two
+  cuBLAS ``trsm``, each with its own pointer-setup and copy kernels, once per solver iteration.
+  "unrolled": the same Cholesky factorisation (L L' = H, column by column, sums in ascending k) and the two
+  triangular solves written out entry by entry for the model's fixed nv (9 here), so that XLA fuses them into
+  a few elementwise kernels over the batch. Equal to the library routine up to float32 rounding (summation
+  order); a non-positive pivot gives NaN, as the library does.
+
+Only the solver module's ``jax`` name is redirected, once, to a proxy that looks at thread-local settings: with
+no ``patched`` block active (any other caller, any other thread) every name is ``jax``'s own. Written against
+mujoco-mjx 3.17 (``solve`` is the module's only ``while_loop``; the line search already uses a scan;
+``_update_gradient`` is its only ``cho_factor`` / ``cho_solve``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+
+import jax
+import jax.numpy as jnp
+from mujoco.mjx._src import solver as _solver
+
+LOOPS = ("while", "fixed")          # EnvConfig.solver_loop
+CHOLESKY = ("xla", "unrolled")      # EnvConfig.solver_cholesky
+_local = threading.local()
+
+
+def _while_loop(cond_fun, body_fun, init_val):
+    trips = getattr(_local, "trips", None)
+    if trips is None:
+        return jax.lax.while_loop(cond_fun, body_fun, init_val)
+
+    def one(val, _):
+        go = cond_fun(val)
+        new = body_fun(val)
+        return jax.tree_util.tree_map(lambda a, b: jnp.where(go, a, b), new, val), None
+
+    return jax.lax.scan(one, init_val, None, length=trips)[0]
+
+
+def cholesky_unrolled(a: jax.Array) -> jax.Array:
+    """Lower-triangular L with L L' = a for SPD ``a`` of shape [..., n, n] (only the lower triangle of ``a`` is
+    read), written out entry by entry (n is static and small)."""
+    n = a.shape[-1]
+    low = {}
+    for j in range(n):
+        s = a[..., j, j]
+        for k in range(j):
+            s = s - low[j, k] * low[j, k]
+        low[j, j] = jnp.sqrt(s)
+        inv = 1.0 / low[j, j]
+        for i in range(j + 1, n):
+            s = a[..., i, j]
+            for k in range(j):
+                s = s - low[i, k] * low[j, k]
+            low[i, j] = s * inv
+    zero = jnp.zeros_like(a[..., 0, 0])
+    return jnp.stack([jnp.stack([low.get((i, j), zero) for j in range(n)], -1) for i in range(n)], -2)
+
+
+def cho_solve_unrolled(low: jax.Array, b: jax.Array) -> jax.Array:
+    """x with (L L') x = b for lower-triangular ``low`` [..., n, n] and ``b`` [..., n]: forward then back
+    substitution, entry by entry."""
+    n = low.shape[-1]
+    y = []
+    for i in range(n):
+        s = b[..., i]
+        for k in range(i):
+            s = s - low[..., i, k] * y[k]
+        y.append(s / low[..., i, i])
+    x = [None] * n
+    for i in reversed(range(n)):
+        s = y[i]
+        for k in range(i + 1, n):
+            s = s - low[..., k, i] * x[k]
+        x[i] = s / low[..., i, i]
+    return jnp.stack(x, -1)
+
+
+def _cho_factor(a, lower=False, **kwargs):
+    if getattr(_local, "cholesky", "xla") == "xla":
+        return jax.scipy.linalg.cho_factor(a, lower=lower, **kwargs)
+    return _UnrolledFactor(cholesky_unrolled(a))
+
+
+def _cho_solve(c_and_lower, b, **kwargs):
+    if isinstance(c_and_lower, _UnrolledFactor):
+        return cho_solve_unrolled(c_and_lower.low, b)
+    return jax.scipy.linalg.cho_solve(c_and_lower, b, **kwargs)
+
+
+class _UnrolledFactor:
+    """What the proxy's ``cho_factor`` returns under "unrolled": only its ``cho_solve`` accepts it."""
+
+    def __init__(self, low):
+        self.low = low
+
+
+class _Proxy:
+    """Attributes from ``overrides`` first, then from ``target``."""
+
+    def __init__(self, target, **overrides):
+        self._target, self._overrides = target, overrides
+
+    def __getattr__(self, name):
+        if name in self._overrides:
+            return self._overrides[name]
+        return getattr(self._target, name)
+
+
+def _install() -> None:
+    if not isinstance(_solver.jax, _Proxy):
+        if _solver.jax is not jax:
+            raise RuntimeError("mujoco.mjx._src.solver no longer imports jax as `jax`; mjx_biped.mjx_solver needs "
+                               "updating for this mujoco-mjx version")
+        linalg = _Proxy(jax.scipy.linalg, cho_factor=_cho_factor, cho_solve=_cho_solve)
+        _solver.jax = _Proxy(jax, lax=_Proxy(jax.lax, while_loop=_while_loop),
+                             scipy=_Proxy(jax.scipy, linalg=linalg))
+
+
+@contextlib.contextmanager
+def patched(loop: str = "while", cholesky: str = "xla", trips: int = 8):
+    """While tracing inside this block (this thread only), MJX's solver uses ``loop`` (one of ``LOOPS``; "fixed"
+    runs ``trips`` iterations: pass the model's ``opt.iterations``) and ``cholesky`` (one of ``CHOLESKY``)."""
+    if loop not in LOOPS:
+        raise ValueError(f"solver_loop={loop!r}: expected one of {LOOPS}")
+    if cholesky not in CHOLESKY:
+        raise ValueError(f"solver_cholesky={cholesky!r}: expected one of {CHOLESKY}")
+    if int(trips) < 1:
+        raise ValueError(f"trips={trips} must be >= 1 (the model's opt.iterations)")
+    _install()
+    before = (getattr(_local, "trips", None), getattr(_local, "cholesky", "xla"))
+    _local.trips = int(trips) if loop == "fixed" else None
+    _local.cholesky = cholesky
+    try:
+        yield
+    finally:
+        _local.trips, _local.cholesky = before

@@ -1,0 +1,111 @@
+"""``mjx_biped.mjx_solver``: the fixed-trip solver loop and the unrolled Newton solve give MJX's own results."""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+from mujoco import mjx
+
+from mjx_biped import model as M
+from mjx_biped import mjx_solver
+from mjx_biped.env.config import EnvConfig
+
+N_PHYSICS_STEPS = 250
+
+
+def _rollout(mx, qpos0, torques, loop="while", cholesky="xla"):
+    def one(qpos, u):
+        d = mjx.make_data(mx).replace(qpos=qpos)
+
+        def body(d, u_t):
+            d = mjx.step(mx, d.replace(ctrl=u_t))
+            return d, (d.qpos, jnp.abs(d.qfrc_constraint).sum())
+        return jax.lax.scan(body, d, u)[1]
+
+    with mjx_solver.patched(loop, cholesky, mx.opt.iterations):
+        return jax.jit(jax.vmap(one)).lower(qpos0, torques).compile()(qpos0, torques)
+
+
+@pytest.fixture(scope="module")
+def contact_rollouts():
+    """Three random-torque rollouts from 5 mm above the floor, with each solver variant."""
+    mc = M.load_model("world")
+    mx = mjx.put_model(mc, impl="jax")
+    rng = np.random.default_rng(0)
+    n = 3
+    q7 = np.array([0.05, 0.2, -0.3, 0.1, -0.1, -0.2, 0.1]) + 0.05 * rng.standard_normal((n, 7))
+    qpos0 = []
+    for q in q7:                                     # lowest foot point 5 mm above the floor
+        d = mujoco.MjData(mc)
+        d.qpos[:] = np.concatenate([[0.0, 0.0], q])
+        mujoco.mj_kinematics(mc, d)
+        sph = M.ModelIndex.of(mc).foot_geoms.ravel()
+        low = (d.geom_xpos[sph, 2] - M.CONTACT_SPHERE_RADIUS_M).min()
+        qpos0.append(np.concatenate([[0.0, 0.005 - low], q]))
+    qpos0 = jnp.asarray(np.array(qpos0), jnp.float32)
+    torques = jnp.asarray(20.0 * rng.standard_normal((n, N_PHYSICS_STEPS, mc.nu)), jnp.float32)
+    return {v: _rollout(mx, qpos0, torques, *v) for v in [("while", "xla"), ("fixed", "xla"), ("while", "unrolled")]}
+
+
+def test_fixed_trip_loop_matches_mjx_while_loop_through_contacts(contact_rollouts):
+    q_while, f_while = contact_rollouts["while", "xla"]
+    q_fixed, _ = contact_rollouts["fixed", "xla"]
+    assert float(jnp.abs(f_while).max()) > 1.0, "no contact force: the solver loop was not exercised"
+    err = float(jnp.abs(q_fixed - q_while).max())
+    print(f"fixed vs while solver loop: max |dqpos| = {err:.2e} over {N_PHYSICS_STEPS} steps")
+    assert err < 1e-5
+
+
+def test_unrolled_newton_solve_matches_mjx_through_contacts(contact_rollouts):
+    q_xla, f_xla = contact_rollouts["while", "xla"]
+    q_unr, f_unr = contact_rollouts["while", "unrolled"]
+    assert float(jnp.abs(f_xla).max()) > 1.0, "no contact force: the Newton solve was not exercised"
+    err = float(jnp.abs(q_unr - q_xla).max())
+    print(f"unrolled vs library Cholesky: max |dqpos| = {err:.2e} over {N_PHYSICS_STEPS} steps")
+    assert err < 1e-3                                  # float32 rounding through 250 contact steps
+    assert not bool(jnp.all(q_unr == q_xla)), "identical to the bit: the unrolled solve was not used"
+
+
+def test_unrolled_cholesky_solves_random_spd_systems_like_numpy():
+    rng = np.random.default_rng()
+    a = rng.standard_normal((32, 9, 12))
+    h = np.einsum("bij,bkj->bik", a, a) + 0.05 * np.eye(9)
+    b = rng.standard_normal((32, 9))
+    low = mjx_solver.cholesky_unrolled(jnp.asarray(h, jnp.float32))
+    np.testing.assert_allclose(np.asarray(low), np.linalg.cholesky(h), rtol=0, atol=1e-4 * np.abs(h).max())
+    assert np.all(np.triu(np.asarray(low), 1) == 0.0)
+    x = np.asarray(mjx_solver.cho_solve_unrolled(low, jnp.asarray(b, jnp.float32)))
+    ref = np.linalg.solve(h, b[..., None])[..., 0]
+    assert np.linalg.norm(x - ref) / np.linalg.norm(ref) < 1e-4
+
+
+def test_unrolled_cholesky_of_an_indefinite_matrix_is_nan():
+    h = np.eye(4, dtype=np.float32)
+    h[2, 2] = -1.0
+    low = np.asarray(mjx_solver.cholesky_unrolled(jnp.asarray(h)))
+    assert np.all(np.isfinite(low[:2, :2])) and np.isnan(low[2, 2])
+
+
+def test_outside_the_block_the_solver_is_mjx_own():
+    with mjx_solver.patched("fixed", "unrolled", 8):
+        pass
+    from mujoco.mjx._src import solver as mjx_solver_module
+    assert isinstance(mjx_solver_module.jax, mjx_solver._Proxy)       # installed once
+    assert getattr(mjx_solver._local, "trips", None) is None           # but inactive after the block
+    assert getattr(mjx_solver._local, "cholesky", "xla") == "xla"
+    assert mjx_solver_module.jax.numpy is jnp                          # everything else is jax's own
+    assert mjx_solver_module.jax.scipy.linalg.solve is jax.scipy.linalg.solve
+
+
+def test_bad_values_are_named():
+    with pytest.raises(ValueError, match="trips=0"):
+        with mjx_solver.patched("fixed", "xla", 0):
+            pass
+    with pytest.raises(ValueError, match="solver_cholesky='lu'"):
+        with mjx_solver.patched("while", "lu"):
+            pass
+    with pytest.raises(ValueError, match="solver_loop"):
+        EnvConfig(solver_loop="scan")
+    with pytest.raises(ValueError, match="solver_cholesky"):
+        EnvConfig(solver_cholesky="lu")
