@@ -52,9 +52,9 @@ def parse_args(argv=None):
     p.add_argument("--solver-loop", choices=("while", "fixed"), default="while",
                    help="MJX's solver iterations as its while_loop (default) or a fixed-trip scan with the same "
                         "result and no GPU predicate reads (see mjx_biped.mjx_solver)")
-    p.add_argument("--solver-cholesky", choices=("xla", "unrolled"), default="xla",
-                   help="the solver's Newton-step solve: MJX's cho_factor/cho_solve (default) or the same "
-                        "factorisation written out for XLA to fuse (see mjx_biped.mjx_solver)")
+    p.add_argument("--cholesky", choices=("xla", "unrolled"), default="xla",
+                   help="MJX's Cholesky solves (mass matrix, Newton step): its cho_factor/cho_solve (default) "
+                        "or the same factorisation written out for XLA to fuse (see mjx_biped.mjx_solver)")
     p.add_argument("--compile-cache", metavar="DIR",
                    help="persistent XLA compilation cache: a second evaluation of the same setup skips compiling")
     return p.parse_args(argv)
@@ -148,7 +148,7 @@ def main(argv=None) -> int:
                            max_batch=args.max_batch, progress=not args.no_progress,
                            noisy_contact=args.noisy_contact, merge_table=suite.TRISTATE[args.merge_table],
                            shrink=suite.TRISTATE[args.shrink], solver_loop=args.solver_loop,
-                           solver_cholesky=args.solver_cholesky)
+                           cholesky=args.cholesky)
     try:
         cfg = cfg.resolved()
     except ValueError as e:

@@ -8,7 +8,7 @@ constant controls, so the ratio env/raw is the overhead of everything but the ph
     python bench/env_throughput.py --num-envs 1024 8192 32768 --steps 50 --terrain plane
     python bench/env_throughput.py --terrain plane noisy --noisy-contact planes hfield   # the contact models
     python bench/env_throughput.py --solver-loop while fixed        # MJX's solver loop against a fixed trip count
-    python bench/env_throughput.py --solver-cholesky xla unrolled   # MJX's Newton solve against the unrolled one
+    python bench/env_throughput.py --cholesky xla unrolled          # MJX's Cholesky solves against unrolled ones
     python bench/env_throughput.py --no-raw --trace /tmp/trace      # env rate only, plus a profiler trace per row
 
 Prints a table: num_envs, env steps/s, raw steps/s (both in 10 ms control steps), ratio, and the raw rate in
@@ -43,10 +43,10 @@ def _time(fn, *args, repeats: int = 2) -> float:
 
 def bench(num_envs: int, steps: int, terrain: str, torso_actuation: str,
           noisy_contact: str = "planes", solver_loop: str = "while", raw: bool = True,
-          trace_dir: str | None = None, solver_cholesky: str = "xla") -> tuple[float, float]:
+          trace_dir: str | None = None, cholesky: str = "xla") -> tuple[float, float]:
     """(env, raw) control steps per second; raw is NaN with ``raw=False``."""
     env = BipedEnv(terrain=terrain, torso_actuation=torso_actuation, noisy_contact=noisy_contact,
-                   solver_loop=solver_loop, solver_cholesky=solver_cholesky)
+                   solver_loop=solver_loop, cholesky=cholesky)
     state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), num_envs))
     actions = 0.1 * jax.random.normal(jax.random.PRNGKey(1), (steps, num_envs, env.action_size))
 
@@ -66,7 +66,7 @@ def bench(num_envs: int, steps: int, terrain: str, torso_actuation: str,
             def sub(d, _):
                 return mjx.step(m, d), None
             d = d.replace(ctrl=a * env._max_torque)
-            with mjx_solver.patched(solver_loop, solver_cholesky, m.opt.iterations):
+            with mjx_solver.patched(solver_loop, cholesky, m.opt.iterations):
                 return jax.lax.scan(sub, d, None, length=n_sub)[0], None
         return jax.lax.scan(lambda d, a: jax.vmap(ctrl_step)(d, a), data, actions)[0].qpos
 
@@ -87,8 +87,8 @@ def main() -> None:
                    help="contact models of the noisy terrain to time (EnvConfig.noisy_contact)")
     p.add_argument("--solver-loop", nargs="+", default=["while"], choices=mjx_solver.LOOPS,
                    help="MJX solver loops to time (EnvConfig.solver_loop, mjx_biped.mjx_solver)")
-    p.add_argument("--solver-cholesky", nargs="+", default=["xla"], choices=mjx_solver.CHOLESKY,
-                   help="Newton-step solves to time (EnvConfig.solver_cholesky, mjx_biped.mjx_solver)")
+    p.add_argument("--cholesky", nargs="+", default=["xla"], choices=mjx_solver.CHOLESKY,
+                   help="Cholesky solves to time (EnvConfig.cholesky, mjx_biped.mjx_solver)")
     p.add_argument("--torso-actuation", default="world", choices=["world", "none"])
     p.add_argument("--no-raw", action="store_true", help="time the environment only (half the compilations)")
     p.add_argument("--trace", metavar="DIR", help="also record a profiler trace of one rollout per row")
@@ -101,7 +101,7 @@ def main() -> None:
           f"{'ratio':>7} {'raw physics steps/s':>20} {'env ms/step':>12}")
     n_sub = 10
     cases = [(t, c, lp, ch) for t in a.terrain for c in (a.noisy_contact if t == "noisy" else ["-"])
-             for lp in a.solver_loop for ch in a.solver_cholesky]
+             for lp in a.solver_loop for ch in a.cholesky]
     for n in a.num_envs:
         for terrain, contact, loop, chol in cases:
             name = terrain if terrain == "plane" else f"noisy/{contact}"

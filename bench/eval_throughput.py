@@ -49,8 +49,8 @@ def main(argv=None) -> int:
                    help="shrink pools as trials finish (auto: on a GPU)")
     p.add_argument("--solver-loop", choices=("while", "fixed"), default="while",
                    help="MJX's solver loop (EnvConfig.solver_loop, mjx_biped.mjx_solver)")
-    p.add_argument("--solver-cholesky", choices=("xla", "unrolled"), default="xla",
-                   help="the Newton-step solve (EnvConfig.solver_cholesky, mjx_biped.mjx_solver)")
+    p.add_argument("--cholesky", choices=("xla", "unrolled"), default="xla",
+                   help="MJX's Cholesky solves (EnvConfig.cholesky, mjx_biped.mjx_solver)")
     p.add_argument("--compile-cache", metavar="DIR", help="persistent XLA compilation cache")
     args = p.parse_args(argv)
     if args.compile_cache:
@@ -66,7 +66,7 @@ def main(argv=None) -> int:
                            share_batch=not args.no_share_batch, noisy_contact=args.noisy_contact,
                            merge_table=suite.TRISTATE[args.merge_table],
                            shrink=suite.TRISTATE[args.shrink], solver_loop=args.solver_loop,
-                           solver_cholesky=args.solver_cholesky).resolved()
+                           cholesky=args.cholesky).resolved()
     ev = suite.Evaluator(cfg, log=lambda *a: None)
     if args.duration_s is not None:
         import dataclasses
@@ -76,7 +76,7 @@ def main(argv=None) -> int:
     print(f"device: {jax.devices()[0].device_kind} ({jax.default_backend()}), policy: {pol.label}, "
           f"early stop: {early}, segment: {args.segment_steps} steps, noisy contact: {args.noisy_contact}, "
           f"merge table: {cfg.merge_table}, shrink: {cfg.shrink}, solver loop: {cfg.solver_loop}, "
-          f"cholesky: {cfg.solver_cholesky}", flush=True)
+          f"cholesky: {cfg.cholesky}", flush=True)
     t = time.perf_counter()
     cold = ev.evaluate(pol)
     t_cold = time.perf_counter() - t

@@ -1,6 +1,6 @@
-"""Two optional replacements inside MJX's constraint solver (``mujoco.mjx._src.solver``), both off by default.
+"""Two optional replacements inside MJX (``mujoco.mjx._src``), both off by default.
 
-``EnvConfig.solver_loop`` — the solver's iteration loop:
+``EnvConfig.solver_loop`` — the constraint solver's iteration loop (``solver.solve``):
   "while" (MJX's): a ``jax.lax.while_loop`` of at most ``opt.iterations`` (8 in ``assets/biped.xml``) Newton
   iterations that stops once the cost stops improving. Under ``vmap`` it runs until the last environment has
   converged, and on a GPU XLA reads its predicate back to the host before every iteration.
@@ -9,18 +9,22 @@
   the same result, with no predicate read back (XLA knows the trip count); it costs the iterations a converged
   batch would have skipped.
 
-``EnvConfig.solver_cholesky`` — the Newton step's linear solve ``H x = g`` (H = M + J' D J, nv x nv, SPD):
+``EnvConfig.cholesky`` — MJX's dense Cholesky factorisations and solves: the mass matrix (``smooth.factor_m``,
+``smooth.solve_m``: once per physics step) and the Newton step's ``H x = g`` (``solver._update_gradient``,
+H = M + J' D J: once per solver iteration):
   "xla" (MJX's): ``jax.scipy.linalg.cho_factor`` / ``cho_solve``; on a GPU a batched cuSOLVER ``potrf`` and two
-  cuBLAS ``trsm``, each with its own pointer-setup and copy kernels, once per solver iteration.
-  "unrolled": the same Cholesky factorisation (L L' = H, column by column, sums in ascending k) and the two
-  triangular solves written out entry by entry for the model's fixed nv (9 here), so that XLA fuses them into
-  a few elementwise kernels over the batch. Equal to the library routine up to float32 rounding (summation
+  cuBLAS ``trsm`` calls, each with its own pointer-setup and copy kernels.
+  "unrolled": the same factorisation (L L' = A column by column, sums in ascending k) and the two triangular
+  solves written out entry by entry for the model's fixed nv (9 here), so that XLA fuses them into a few
+  elementwise kernels over the batch. Same interface and factor layout as ``jax.scipy.linalg`` (``qLD`` in
+  ``mjx.Data`` is the upper factor either way); equal to the library routine up to float32 rounding (summation
   order); a non-positive pivot gives NaN, as the library does.
 
-Only the solver module's ``jax`` name is redirected, once, to a proxy that looks at thread-local settings: with
-no ``patched`` block active (any other caller, any other thread) every name is ``jax``'s own. Written against
-mujoco-mjx 3.17 (``solve`` is the module's only ``while_loop``; the line search already uses a scan;
-``_update_gradient`` is its only ``cho_factor`` / ``cho_solve``).
+Only the ``jax`` name of those two modules is redirected, once, to a proxy that looks at thread-local settings:
+with no ``patched`` block active (any other caller, any other thread) every name is ``jax``'s own. Written
+against mujoco-mjx 3.17 (``solve`` is the only ``while_loop`` of ``solver.py``, whose line search already uses a
+scan; the ``cho_factor`` / ``cho_solve`` calls above are the only ones on the path of ``mjx.step`` with Euler
+integration).
 """
 
 from __future__ import annotations
@@ -30,10 +34,11 @@ import threading
 
 import jax
 import jax.numpy as jnp
+from mujoco.mjx._src import smooth as _smooth
 from mujoco.mjx._src import solver as _solver
 
 LOOPS = ("while", "fixed")          # EnvConfig.solver_loop
-CHOLESKY = ("xla", "unrolled")      # EnvConfig.solver_cholesky
+CHOLESKY = ("xla", "unrolled")      # EnvConfig.cholesky
 _local = threading.local()
 
 
@@ -70,9 +75,21 @@ def cholesky_unrolled(a: jax.Array) -> jax.Array:
     return jnp.stack([jnp.stack([low.get((i, j), zero) for j in range(n)], -1) for i in range(n)], -2)
 
 
-def cho_solve_unrolled(low: jax.Array, b: jax.Array) -> jax.Array:
-    """x with (L L') x = b for lower-triangular ``low`` [..., n, n] and ``b`` [..., n]: forward then back
+def cho_factor_unrolled(a: jax.Array, lower: bool = False) -> tuple[jax.Array, bool]:
+    """``jax.scipy.linalg.cho_factor`` written out: (L, True) or (L', False), zeros in the other triangle."""
+    low = cholesky_unrolled(a)
+    return (low if lower else jnp.swapaxes(low, -1, -2)), lower
+
+
+def cho_solve_unrolled(c_and_lower: tuple[jax.Array, bool], b: jax.Array) -> jax.Array:
+    """``jax.scipy.linalg.cho_solve`` written out for a vector right-hand side: x with A x = b, where
+    ``c_and_lower`` is ``cho_factor``'s (c [..., n, n], lower) and ``b`` is [..., n]; forward then back
     substitution, entry by entry."""
+    c, lower = c_and_lower
+    if b.shape != c.shape[:-1]:
+        raise ValueError(f"cho_solve_unrolled: b of shape {b.shape} for a factor of shape {c.shape}: expected "
+                         f"b of shape {c.shape[:-1]} (one vector per matrix)")
+    low = c if lower else jnp.swapaxes(c, -1, -2)
     n = low.shape[-1]
     y = []
     for i in range(n):
@@ -89,23 +106,16 @@ def cho_solve_unrolled(low: jax.Array, b: jax.Array) -> jax.Array:
     return jnp.stack(x, -1)
 
 
-def _cho_factor(a, lower=False, **kwargs):
-    if getattr(_local, "cholesky", "xla") == "xla":
-        return jax.scipy.linalg.cho_factor(a, lower=lower, **kwargs)
-    return _UnrolledFactor(cholesky_unrolled(a))
+def _cho_factor(a, lower=False, overwrite_a=False, check_finite=True):
+    if getattr(_local, "cholesky", "xla") == "unrolled":
+        return cho_factor_unrolled(a, lower)
+    return jax.scipy.linalg.cho_factor(a, lower=lower, overwrite_a=overwrite_a, check_finite=check_finite)
 
 
-def _cho_solve(c_and_lower, b, **kwargs):
-    if isinstance(c_and_lower, _UnrolledFactor):
-        return cho_solve_unrolled(c_and_lower.low, b)
-    return jax.scipy.linalg.cho_solve(c_and_lower, b, **kwargs)
-
-
-class _UnrolledFactor:
-    """What the proxy's ``cho_factor`` returns under "unrolled": only its ``cho_solve`` accepts it."""
-
-    def __init__(self, low):
-        self.low = low
+def _cho_solve(c_and_lower, b, overwrite_b=False, check_finite=True):
+    if getattr(_local, "cholesky", "xla") == "unrolled":
+        return cho_solve_unrolled(c_and_lower, b)
+    return jax.scipy.linalg.cho_solve(c_and_lower, b, overwrite_b=overwrite_b, check_finite=check_finite)
 
 
 class _Proxy:
@@ -121,13 +131,15 @@ class _Proxy:
 
 
 def _install() -> None:
-    if not isinstance(_solver.jax, _Proxy):
-        if _solver.jax is not jax:
-            raise RuntimeError("mujoco.mjx._src.solver no longer imports jax as `jax`; mjx_biped.mjx_solver needs "
+    for module in (_solver, _smooth):
+        if isinstance(module.jax, _Proxy):
+            continue
+        if module.jax is not jax:
+            raise RuntimeError(f"{module.__name__} no longer imports jax as `jax`; mjx_biped.mjx_solver needs "
                                "updating for this mujoco-mjx version")
         linalg = _Proxy(jax.scipy.linalg, cho_factor=_cho_factor, cho_solve=_cho_solve)
-        _solver.jax = _Proxy(jax, lax=_Proxy(jax.lax, while_loop=_while_loop),
-                             scipy=_Proxy(jax.scipy, linalg=linalg))
+        loops = {"lax": _Proxy(jax.lax, while_loop=_while_loop)} if module is _solver else {}
+        module.jax = _Proxy(jax, scipy=_Proxy(jax.scipy, linalg=linalg), **loops)
 
 
 @contextlib.contextmanager
@@ -137,7 +149,7 @@ def patched(loop: str = "while", cholesky: str = "xla", trips: int = 8):
     if loop not in LOOPS:
         raise ValueError(f"solver_loop={loop!r}: expected one of {LOOPS}")
     if cholesky not in CHOLESKY:
-        raise ValueError(f"solver_cholesky={cholesky!r}: expected one of {CHOLESKY}")
+        raise ValueError(f"cholesky={cholesky!r}: expected one of {CHOLESKY}")
     if int(trips) < 1:
         raise ValueError(f"trips={trips} must be >= 1 (the model's opt.iterations)")
     _install()

@@ -104,17 +104,17 @@ PY
   bench-step)   # STEP_ENVS: batch sizes; STEP_STEPS: control steps per timed rollout
     envs=${STEP_ENVS:-4800 256}; n=${STEP_STEPS:-30}
     timeout 150 python3 bench/env_throughput.py --num-envs $envs --steps "$n" --terrain noisy --no-raw \
-      --solver-cholesky xla unrolled 2>&1 | grep -v warp | tee "$OUT/step_cost.txt"
+      --cholesky xla unrolled 2>&1 | grep -v warp | tee "$OUT/step_cost.txt"
     if [ "${STEP_CB:-0}" = 1 ]; then
       cb="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL"
       XLA_FLAGS="$cb --xla_gpu_command_buffer_unroll_loops=true" timeout 150 python3 bench/env_throughput.py \
-        --num-envs $envs --steps "$n" --terrain noisy --no-raw --solver-loop fixed --solver-cholesky xla unrolled \
+        --num-envs $envs --steps "$n" --terrain noisy --no-raw --solver-loop fixed --cholesky xla unrolled \
         2>&1 | grep -v warp | tee -a "$OUT/step_cost.txt"
     fi
     if [ "${STEP_TRACE:-0}" = 1 ]; then
       rm -rf /tmp/traces
       timeout 100 python3 bench/env_throughput.py --num-envs $envs --steps 5 --terrain noisy --no-raw \
-        --solver-cholesky xla unrolled --trace /tmp/traces 2>&1 | grep -v warp | tee -a "$OUT/step_cost.txt"
+        --cholesky xla unrolled --trace /tmp/traces 2>&1 | grep -v warp | tee -a "$OUT/step_cost.txt"
       for d in /tmp/traces/*; do
         python3 bench/trace_summary.py "$d" --steps 5 >> "$OUT/step_traces.txt" 2>&1
       done

@@ -1,4 +1,4 @@
-"""``mjx_biped.mjx_solver``: the fixed-trip solver loop and the unrolled Newton solve give MJX's own results."""
+"""``mjx_biped.mjx_solver``: the fixed-trip solver loop and the unrolled Cholesky solves give MJX's own results."""
 
 import jax
 import jax.numpy as jnp
@@ -57,10 +57,10 @@ def test_fixed_trip_loop_matches_mjx_while_loop_through_contacts(contact_rollout
     assert err < 1e-5
 
 
-def test_unrolled_newton_solve_matches_mjx_through_contacts(contact_rollouts):
+def test_unrolled_cholesky_matches_mjx_through_contacts(contact_rollouts):
     q_xla, f_xla = contact_rollouts["while", "xla"]
     q_unr, f_unr = contact_rollouts["while", "unrolled"]
-    assert float(jnp.abs(f_xla).max()) > 1.0, "no contact force: the Newton solve was not exercised"
+    assert float(jnp.abs(f_xla).max()) > 1.0, "no contact force: the Newton step was not exercised"
     err = float(jnp.abs(q_unr - q_xla).max())
     print(f"unrolled vs library Cholesky: max |dqpos| = {err:.2e} over {N_PHYSICS_STEPS} steps")
     assert err < 1e-3                                  # float32 rounding through 250 contact steps
@@ -72,40 +72,50 @@ def test_unrolled_cholesky_solves_random_spd_systems_like_numpy():
     a = rng.standard_normal((32, 9, 12))
     h = np.einsum("bij,bkj->bik", a, a) + 0.05 * np.eye(9)
     b = rng.standard_normal((32, 9))
-    low = mjx_solver.cholesky_unrolled(jnp.asarray(h, jnp.float32))
-    np.testing.assert_allclose(np.asarray(low), np.linalg.cholesky(h), rtol=0, atol=1e-4 * np.abs(h).max())
-    assert np.all(np.triu(np.asarray(low), 1) == 0.0)
-    x = np.asarray(mjx_solver.cho_solve_unrolled(low, jnp.asarray(b, jnp.float32)))
+    h32, b32 = jnp.asarray(h, jnp.float32), jnp.asarray(b, jnp.float32)
     ref = np.linalg.solve(h, b[..., None])[..., 0]
+    for lower in (True, False):                       # the library's layout: L or L', zeros in the other half
+        c, flag = mjx_solver.cho_factor_unrolled(h32, lower)
+        low = np.asarray(c) if lower else np.swapaxes(np.asarray(c), -1, -2)
+        assert flag is lower
+        np.testing.assert_allclose(low, np.linalg.cholesky(h), rtol=0, atol=1e-4 * np.abs(h).max())
+        assert np.all(np.triu(low, 1) == 0.0)
+        x = np.asarray(mjx_solver.cho_solve_unrolled((c, lower), b32))
+        assert np.linalg.norm(x - ref) / np.linalg.norm(ref) < 1e-4
+    lib = jax.scipy.linalg.cho_factor(h32)           # interchangeable with the library's factor
+    x = np.asarray(mjx_solver.cho_solve_unrolled(lib, b32))
     assert np.linalg.norm(x - ref) / np.linalg.norm(ref) < 1e-4
+    with pytest.raises(ValueError, match=r"b of shape \(32, 9, 1\)"):
+        mjx_solver.cho_solve_unrolled(lib, b32[..., None])
 
 
 def test_unrolled_cholesky_of_an_indefinite_matrix_is_nan():
     h = np.eye(4, dtype=np.float32)
     h[2, 2] = -1.0
-    low = np.asarray(mjx_solver.cholesky_unrolled(jnp.asarray(h)))
+    low = np.asarray(mjx_solver.cho_factor_unrolled(jnp.asarray(h), lower=True)[0])
     assert np.all(np.isfinite(low[:2, :2])) and np.isnan(low[2, 2])
 
 
 def test_outside_the_block_the_solver_is_mjx_own():
     with mjx_solver.patched("fixed", "unrolled", 8):
         pass
-    from mujoco.mjx._src import solver as mjx_solver_module
-    assert isinstance(mjx_solver_module.jax, mjx_solver._Proxy)       # installed once
+    from mujoco.mjx._src import smooth, solver
+    for module in (solver, smooth):
+        assert isinstance(module.jax, mjx_solver._Proxy)               # installed once
+        assert module.jax.numpy is jnp                                  # everything else is jax's own
+        assert module.jax.scipy.linalg.solve is jax.scipy.linalg.solve
     assert getattr(mjx_solver._local, "trips", None) is None           # but inactive after the block
     assert getattr(mjx_solver._local, "cholesky", "xla") == "xla"
-    assert mjx_solver_module.jax.numpy is jnp                          # everything else is jax's own
-    assert mjx_solver_module.jax.scipy.linalg.solve is jax.scipy.linalg.solve
 
 
 def test_bad_values_are_named():
     with pytest.raises(ValueError, match="trips=0"):
         with mjx_solver.patched("fixed", "xla", 0):
             pass
-    with pytest.raises(ValueError, match="solver_cholesky='lu'"):
+    with pytest.raises(ValueError, match="cholesky='lu'"):
         with mjx_solver.patched("while", "lu"):
             pass
     with pytest.raises(ValueError, match="solver_loop"):
         EnvConfig(solver_loop="scan")
-    with pytest.raises(ValueError, match="solver_cholesky"):
-        EnvConfig(solver_cholesky="lu")
+    with pytest.raises(ValueError, match="cholesky"):
+        EnvConfig(cholesky="lu")

@@ -47,7 +47,7 @@ class EvalConfig:
     merge_table: bool | None = None       # velocity, rotation, noisy as one pool (None: on a GPU; needs "planes")
     shrink: bool | None = None            # shrink a pool as its trials finish (None: on a GPU)
     solver_loop: str = "while"            # MJX's solver loop (EnvConfig.solver_loop; "fixed": no GPU predicate reads)
-    solver_cholesky: str = "xla"          # the Newton step's solve (EnvConfig.solver_cholesky; "unrolled": fused)
+    cholesky: str = "xla"                 # MJX's Cholesky solves (EnvConfig.cholesky; "unrolled": fused kernels)
 
     def to_dict(self):
         return dataclasses.asdict(self)
@@ -72,7 +72,7 @@ def slug(text: str) -> str:
 
 
 def env_config_for(policy, terrain: str, on, noisy_contact: str = "planes", solver_loop: str = "while",
-                   solver_cholesky: str = "xla"):
+                   cholesky: str = "xla"):
     """The evaluation environment of ``terrain`` for ``policy``, long enough and with enough command knots
     for every demo in ``on`` (the demos that run on it)."""
     from mjx_biped.env.config import EnvConfig
@@ -84,7 +84,7 @@ def env_config_for(policy, terrain: str, on, noisy_contact: str = "planes", solv
     over.update(terrain=terrain, ramp_range_deg=(0.0, 0.0),
                 episode_length_s=max(d.duration_s for d in on), command_knots=knots,
                 command_knot_dt_s=demos_lib.TRACKING_KNOT_DT_S, solver_loop=solver_loop,
-                solver_cholesky=solver_cholesky)
+                cholesky=cholesky)
     if terrain == "noisy":
         over["noisy_contact"] = noisy_contact
     try:
@@ -190,7 +190,7 @@ class Evaluator:
         envs = {}
         for terrain in dict.fromkeys(t for t, _ in pools):
             on = [d for t, g in pools if t == terrain for d in g]
-            ecfg = env_config_for(policy, terrain, on, cfg.noisy_contact, cfg.solver_loop, cfg.solver_cholesky)
+            ecfg = env_config_for(policy, terrain, on, cfg.noisy_contact, cfg.solver_loop, cfg.cholesky)
             envs[terrain] = self.env(ecfg)
             meta["env_configs"][terrain] = ecfg.to_dict()
         for terrain, group in pools:
