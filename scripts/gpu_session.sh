@@ -14,9 +14,11 @@
 #   bash scripts/gpu_session.sh best-flags                # the XLA_FLAGS of the fastest bench-eval variant
 #   bash scripts/gpu_session.sh bench-step                # what a noisy control step costs with MJX's solver
 #                                                         # as is and with mjx_biped/mjx_solver.py's unrolled
-#                                                         # Newton solve; STEP_CB=1 adds command buffers that
+#                                                         # Cholesky solves; STEP_CB=1 adds command buffers that
 #                                                         # unroll loops, STEP_TRACE=1 profiler traces
-# Everything is written under $OUT (the device tool brings it back). TRAIN_TIMEOUT (s, default 400) bounds a
+# The working tree with `.whl/` must stay under the tool's 64 MiB: since 2026-12-16 it does only without the
+# pyopengl and glfw wheels (move them out of `.whl/` unless the call renders videos).
+# Everything is written under $OUT (the device tool brings it back; at most 8 files). TRAIN_TIMEOUT (s, default 400) bounds a
 # training run; on timeout the latest checkpoint is exported (the log says how far it got).
 # Seen on an H100 machine (2026-12-14): with MUJOCO_GL=egl PYOPENGL_PLATFORM=egl exported, train.py died at import
 # ("'NoneType' object has no attribute 'eglQueryString'": no usable libEGL); leave them unset. eval.py sets
