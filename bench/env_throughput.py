@@ -15,7 +15,7 @@ Prints a table: num_envs, env steps/s, raw steps/s (both in 10 ms control steps)
 1 ms physics steps, and the milliseconds per control step of the environment. Timings exclude compilation; each
 row runs ``--steps`` control steps inside one jitted ``lax.scan`` after a warm-up call. ``--trace DIR`` records
 one more environment rollout per row with ``jax.profiler.trace`` (TensorBoard/XProf format) into
-``DIR/<terrain>_<loop>_<num_envs>``; ``XLA_FLAGS`` in the environment is printed in the header.
+``DIR/<terrain>_<loop>_<cholesky>_<num_envs>``; ``XLA_FLAGS`` in the environment is printed in the header.
 """
 
 from __future__ import annotations
@@ -110,6 +110,7 @@ def main() -> None:
                                      contact if terrain == "noisy" else "planes", loop, not a.no_raw, trace, chol)
             print(f"{name:>14} {loop:>6} {chol:>9} {n:>9d} {env_sps:>13.0f} {raw_sps:>13.0f} "
                   f"{env_sps / raw_sps:>7.2f} {raw_sps * n_sub:>20.0f} {1e3 * n / env_sps:>12.2f}", flush=True)
+
 
 if __name__ == "__main__":
     main()
