@@ -53,7 +53,7 @@ def summarise(trace_dir: str, steps: int = 0, top: int = 12) -> str:
         iv = spans[key]
         busy, span = _union_us(iv) / 1e3, (max(b for _, b in iv) - min(a for a, _ in iv)) / 1e3
         label = f"{procs.get(key[0], key[0])} / {threads.get(key, key[1])}"[:58]
-        extra = f"{len(iv) / steps:>12.0f} {busy / steps:>13.3f}" if steps else ""
+        extra = f"{len(iv) / steps:>12.1f} {busy / steps:>13.3f}" if steps else ""
         lines.append(f"{label:<58} {len(iv):>8d} {busy:>9.1f} {span:>9.1f} {busy / max(span, 1e-9):>9.2f} {extra}")
     device = [k for k in spans if "device" in str(procs.get(k[0], "")).lower()]
     if device:
@@ -63,7 +63,7 @@ def summarise(trace_dir: str, steps: int = 0, top: int = 12) -> str:
         for name, dur_us in names[busiest].most_common(top):
             k = counts[busiest][name]
             lines.append(f"  {dur_us / 1e3:>9.2f}{f' {dur_us / 1e3 / steps:>8.3f}' if steps else ''} "
-                         f"{k / (steps or 1):>7.0f}  {name[:90]}")
+                         f"{k / (steps or 1):>7.1f}  {name[:90]}")
     return "\n".join(lines)
 
 
