@@ -45,26 +45,27 @@ def contact_rollouts():
         qpos0.append(np.concatenate([[0.0, 0.005 - low], q]))
     qpos0 = jnp.asarray(np.array(qpos0), jnp.float32)
     torques = jnp.asarray(20.0 * rng.standard_normal((n, N_PHYSICS_STEPS, mc.nu)), jnp.float32)
-    return {v: _rollout(mx, qpos0, torques, *v) for v in [("while", "xla"), ("fixed", "xla"), ("while", "unrolled")]}
+    runs = {v: _rollout(mx, qpos0, torques, *v) for v in [("while", "xla"), ("fixed", "xla"), ("while", "unrolled")]}
+    assert float(jnp.abs(runs["while", "xla"][1]).max()) > 1.0, "no contact force: the solver was not exercised"
+    return runs
+
+
+def _max_dqpos_from_mjx(contact_rollouts, variant, label):
+    q_mjx, q_var = contact_rollouts["while", "xla"][0], contact_rollouts[variant][0]
+    err = float(jnp.abs(q_var - q_mjx).max())
+    print(f"{label}: max |dqpos| = {err:.2e} over {N_PHYSICS_STEPS} steps")
+    return err, bool(jnp.all(q_var == q_mjx))
 
 
 def test_fixed_trip_loop_matches_mjx_while_loop_through_contacts(contact_rollouts):
-    q_while, f_while = contact_rollouts["while", "xla"]
-    q_fixed, _ = contact_rollouts["fixed", "xla"]
-    assert float(jnp.abs(f_while).max()) > 1.0, "no contact force: the solver loop was not exercised"
-    err = float(jnp.abs(q_fixed - q_while).max())
-    print(f"fixed vs while solver loop: max |dqpos| = {err:.2e} over {N_PHYSICS_STEPS} steps")
+    err, _ = _max_dqpos_from_mjx(contact_rollouts, ("fixed", "xla"), "fixed vs while solver loop")
     assert err < 1e-5
 
 
 def test_unrolled_cholesky_matches_mjx_through_contacts(contact_rollouts):
-    q_xla, f_xla = contact_rollouts["while", "xla"]
-    q_unr, f_unr = contact_rollouts["while", "unrolled"]
-    assert float(jnp.abs(f_xla).max()) > 1.0, "no contact force: the Newton step was not exercised"
-    err = float(jnp.abs(q_unr - q_xla).max())
-    print(f"unrolled vs library Cholesky: max |dqpos| = {err:.2e} over {N_PHYSICS_STEPS} steps")
+    err, identical = _max_dqpos_from_mjx(contact_rollouts, ("while", "unrolled"), "unrolled vs library Cholesky")
     assert err < 1e-3                                  # float32 rounding through 250 contact steps
-    assert not bool(jnp.all(q_unr == q_xla)), "identical to the bit: the unrolled solve was not used"
+    assert not identical, "identical to the bit: the unrolled solve was not used"
 
 
 def test_unrolled_cholesky_solves_random_spd_systems_like_numpy():
