@@ -44,9 +44,10 @@ def parse_args(argv=None):
     p.add_argument("--noisy-contact", choices=("planes", "hfield"), default="planes",
                    help="ground contact of the noisy planes: per-sphere tangent planes (default) or MuJoCo's "
                         "height field (as in results measured before 2026-12-15; see mjx_biped.terrain)")
-    p.add_argument("--merge-table", choices=("auto", "on", "off"), default="auto",
-                   help="run velocity, rotation and noisy as one pool on the noisy-planes environment "
-                        "(auto: on a GPU; see mjx_biped.eval.suite)")
+    p.add_argument("--merge-table", choices=("auto", "on", "terrain", "off"), default="auto",
+                   help="pools of the Table-1 demos: on = velocity, rotation and noisy as one pool on the "
+                        "noisy-planes environment; terrain = velocity + rotation as one pool on the plane, noisy "
+                        "alone; off = one pool per demo (auto: on for a GPU; see mjx_biped.eval.suite)")
     p.add_argument("--shrink", choices=("auto", "on", "off"), default="auto",
                    help="shrink a pool's batch as its trials finish (auto: on a GPU; one compilation per size)")
     p.add_argument("--solver-loop", choices=("while", "fixed"), default="while",
@@ -55,6 +56,9 @@ def parse_args(argv=None):
     p.add_argument("--cholesky", choices=("xla", "unrolled"), default="xla",
                    help="MJX's Cholesky solves (mass matrix, Newton step): its cho_factor/cho_solve (default) "
                         "or the same factorisation written out for XLA to fuse (see mjx_biped.mjx_solver)")
+    p.add_argument("--linesearch", choices=("scan", "while"), default="scan",
+                   help="MJX's line-search loop: its fixed-length scan (default) or a while_loop with the same "
+                        "updates that stops when the batch has converged (see mjx_biped.mjx_solver)")
     p.add_argument("--compile-cache", metavar="DIR",
                    help="persistent XLA compilation cache: a second evaluation of the same setup skips compiling")
     return p.parse_args(argv)
@@ -146,9 +150,9 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     cfg = suite.EvalConfig(demos=demos, quick=args.quick, trials=args.trials, seed=args.seed,
                            max_batch=args.max_batch, progress=not args.no_progress,
-                           noisy_contact=args.noisy_contact, merge_table=suite.TRISTATE[args.merge_table],
+                           noisy_contact=args.noisy_contact, merge_table=suite.MERGE_CHOICES[args.merge_table],
                            shrink=suite.TRISTATE[args.shrink], solver_loop=args.solver_loop,
-                           cholesky=args.cholesky)
+                           cholesky=args.cholesky, linesearch=args.linesearch)
     try:
         cfg = cfg.resolved()
     except ValueError as e:

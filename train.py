@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import json
 import sys
 from pathlib import Path
 
@@ -55,16 +54,6 @@ def parse_args(argv=None):
     return ap, ap.parse_args(argv)
 
 
-def _parse_override(item: str):
-    if "=" not in item:
-        raise ValueError(f"--env-override {item!r}: expected FIELD=VALUE")
-    k, v = item.split("=", 1)
-    try:
-        return k.strip(), json.loads(v)
-    except json.JSONDecodeError:
-        return k.strip(), v
-
-
 def build_config(args, backend: str):
     """TrainConfig from the flags (pure Python). Raises ConfigError / ValueError on bad input."""
     from mjx_biped.ppo import configs
@@ -80,7 +69,7 @@ def build_config(args, backend: str):
                                  log_every_updates=args.log_every).items() if v is not None}
     net = {k: v for k, v in dict(init_std=args.init_std, action_distribution=args.action_distribution).items()
            if v is not None}
-    env_over = dict(_parse_override(x) for x in args.env_override)
+    env_over = dict(configs.parse_env_override(x) for x in args.env_override)
     cfg = configs.make_config(args.config or "config1", preset=preset, env=args.env or "biped",
                               env_overrides=env_over, ppo_overrides=ppo, network_overrides=net, **run)
     return cfg, preset

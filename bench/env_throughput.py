@@ -9,13 +9,14 @@ constant controls, so the ratio env/raw is the overhead of everything but the ph
     python bench/env_throughput.py --terrain plane noisy --noisy-contact planes hfield   # the contact models
     python bench/env_throughput.py --solver-loop while fixed        # MJX's solver loop against a fixed trip count
     python bench/env_throughput.py --cholesky xla unrolled          # MJX's Cholesky solves against unrolled ones
+    python bench/env_throughput.py --linesearch scan while          # MJX's line-search scan against a while_loop
     python bench/env_throughput.py --no-raw --trace /tmp/trace      # env rate only, plus a profiler trace per row
 
 Prints a table: num_envs, env steps/s, raw steps/s (both in 10 ms control steps), ratio, and the raw rate in
 1 ms physics steps, and the milliseconds per control step of the environment. Timings exclude compilation; each
 row runs ``--steps`` control steps inside one jitted ``lax.scan`` after a warm-up call. ``--trace DIR`` records
 one more environment rollout per row with ``jax.profiler.trace`` (TensorBoard/XProf format) into
-``DIR/<terrain>_<loop>_<cholesky>_<num_envs>``; ``XLA_FLAGS`` in the environment is printed in the header.
+``DIR/<terrain>_<loop>_<cholesky>_<linesearch>_<num_envs>``; ``XLA_FLAGS`` in the environment is printed in the header.
 """
 
 from __future__ import annotations
@@ -43,10 +44,10 @@ def _time(fn, *args, repeats: int = 2) -> float:
 
 def bench(num_envs: int, steps: int, terrain: str, torso_actuation: str,
           noisy_contact: str = "planes", solver_loop: str = "while", raw: bool = True,
-          trace_dir: str | None = None, cholesky: str = "xla") -> tuple[float, float]:
+          trace_dir: str | None = None, cholesky: str = "xla", linesearch: str = "scan") -> tuple[float, float]:
     """(env, raw) control steps per second; raw is NaN with ``raw=False``."""
     env = BipedEnv(terrain=terrain, torso_actuation=torso_actuation, noisy_contact=noisy_contact,
-                   solver_loop=solver_loop, cholesky=cholesky)
+                   solver_loop=solver_loop, cholesky=cholesky, linesearch=linesearch)
     state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), num_envs))
     actions = 0.1 * jax.random.normal(jax.random.PRNGKey(1), (steps, num_envs, env.action_size))
 
@@ -66,7 +67,7 @@ def bench(num_envs: int, steps: int, terrain: str, torso_actuation: str,
             def sub(d, _):
                 return mjx.step(m, d), None
             d = d.replace(ctrl=a * env._max_torque)
-            with mjx_solver.patched(solver_loop, cholesky, m.opt.iterations):
+            with mjx_solver.patched(solver_loop, cholesky, m.opt.iterations, linesearch):
                 return jax.lax.scan(sub, d, None, length=n_sub)[0], None
         return jax.lax.scan(lambda d, a: jax.vmap(ctrl_step)(d, a), data, actions)[0].qpos
 
@@ -89,6 +90,8 @@ def main() -> None:
                    help="MJX solver loops to time (EnvConfig.solver_loop, mjx_biped.mjx_solver)")
     p.add_argument("--cholesky", nargs="+", default=["xla"], choices=mjx_solver.CHOLESKY,
                    help="Cholesky solves to time (EnvConfig.cholesky, mjx_biped.mjx_solver)")
+    p.add_argument("--linesearch", nargs="+", default=["scan"], choices=mjx_solver.LINESEARCH,
+                   help="line-search loops to time (EnvConfig.linesearch, mjx_biped.mjx_solver)")
     p.add_argument("--torso-actuation", default="world", choices=["world", "none"])
     p.add_argument("--no-raw", action="store_true", help="time the environment only (half the compilations)")
     p.add_argument("--trace", metavar="DIR", help="also record a profiler trace of one rollout per row")
@@ -97,18 +100,18 @@ def main() -> None:
           f"torso_actuation={a.torso_actuation}, {a.steps} control steps x 10 physics steps, "
           f"XLA_FLAGS={os.environ.get('XLA_FLAGS', '')!r}")
     print("raw = mjx.step of the environment's model as built (noisy planes: the planes unposed, i.e. flat)")
-    print(f"{'terrain':>14} {'loop':>6} {'cholesky':>9} {'num_envs':>9} {'env steps/s':>13} {'raw steps/s':>13} "
+    print(f"{'terrain':>14} {'loop':>6} {'cholesky':>9} {'lsearch':>7} {'num_envs':>9} {'env steps/s':>13} {'raw steps/s':>13} "
           f"{'ratio':>7} {'raw physics steps/s':>20} {'env ms/step':>12}")
     n_sub = 10
-    cases = [(t, c, lp, ch) for t in a.terrain for c in (a.noisy_contact if t == "noisy" else ["-"])
-             for lp in a.solver_loop for ch in a.cholesky]
+    cases = [(t, c, lp, ch, ls) for t in a.terrain for c in (a.noisy_contact if t == "noisy" else ["-"])
+             for lp in a.solver_loop for ch in a.cholesky for ls in a.linesearch]
     for n in a.num_envs:
-        for terrain, contact, loop, chol in cases:
+        for terrain, contact, loop, chol, ls in cases:
             name = terrain if terrain == "plane" else f"noisy/{contact}"
-            trace = os.path.join(a.trace, f"{name.replace('/', '_')}_{loop}_{chol}_{n}") if a.trace else None
+            trace = os.path.join(a.trace, f"{name.replace('/', '_')}_{loop}_{chol}_{ls}_{n}") if a.trace else None
             env_sps, raw_sps = bench(n, a.steps, terrain, a.torso_actuation,
-                                     contact if terrain == "noisy" else "planes", loop, not a.no_raw, trace, chol)
-            print(f"{name:>14} {loop:>6} {chol:>9} {n:>9d} {env_sps:>13.0f} {raw_sps:>13.0f} "
+                                     contact if terrain == "noisy" else "planes", loop, not a.no_raw, trace, chol, ls)
+            print(f"{name:>14} {loop:>6} {chol:>9} {ls:>7} {n:>9d} {env_sps:>13.0f} {raw_sps:>13.0f} "
                   f"{env_sps / raw_sps:>7.2f} {raw_sps * n_sub:>20.0f} {1e3 * n / env_sps:>12.2f}", flush=True)
 
 

@@ -5,9 +5,9 @@
     python bench/eval_throughput.py --checkpoint RUN_DIR    # a trained policy (early stop then applies)
     python bench/eval_throughput.py --quick                 # CPU-sized grid
 
-A pool is one batched rollout: a demo, or on a GPU (``--merge-table auto``) the velocity, rotation and noisy
-demos together (``mjx_biped.eval.suite``), shrinking as its trials finish (``--shrink auto``). The whole grid
-runs twice in one process: the first run includes compilation ("cold"), the second is timed ("warm"). With an
+A pool is one batched rollout: a demo, or on a GPU (``--merge-table auto``, = ``on``) the velocity, rotation and
+noisy demos together (``terrain``: velocity and rotation together, noisy alone; ``mjx_biped.eval.suite``),
+shrinking as its trials finish (``--shrink auto``). The whole grid runs twice in one process: the first run includes compilation ("cold"), the second is timed ("warm"). With an
 untrained policy every trial falls within a second, so early stopping (a fallen trial frees its slot) is
 switched off by default for untrained policies (--early-stop auto) and the whole horizon of every trial is
 simulated: the worst case, what a policy that never falls and never reaches the goal would cost.
@@ -43,14 +43,17 @@ def main(argv=None) -> int:
                    help="run each demo at its own batch size (one compilation per demo, no padding)")
     p.add_argument("--noisy-contact", choices=("planes", "hfield"), default="planes",
                    help="ground contact of the noisy planes (EnvConfig.noisy_contact)")
-    p.add_argument("--merge-table", choices=("auto", "on", "off"), default="auto",
-                   help="velocity, rotation and noisy as one pool (auto: on a GPU)")
+    p.add_argument("--merge-table", choices=("auto", "on", "terrain", "off"), default="auto",
+                   help="Table-1 pools: on = one on the noisy planes, terrain = one per terrain, off = one per "
+                        "demo (auto: on for a GPU)")
     p.add_argument("--shrink", choices=("auto", "on", "off"), default="auto",
                    help="shrink pools as trials finish (auto: on a GPU)")
     p.add_argument("--solver-loop", choices=("while", "fixed"), default="while",
                    help="MJX's solver loop (EnvConfig.solver_loop, mjx_biped.mjx_solver)")
     p.add_argument("--cholesky", choices=("xla", "unrolled"), default="xla",
                    help="MJX's Cholesky solves (EnvConfig.cholesky, mjx_biped.mjx_solver)")
+    p.add_argument("--linesearch", choices=("scan", "while"), default="scan",
+                   help="MJX's line-search loop (EnvConfig.linesearch, mjx_biped.mjx_solver)")
     p.add_argument("--compile-cache", metavar="DIR", help="persistent XLA compilation cache")
     args = p.parse_args(argv)
     if args.compile_cache:
@@ -64,9 +67,9 @@ def main(argv=None) -> int:
     cfg = suite.EvalConfig(demos=demos, quick=args.quick, trials=args.trials, max_batch=args.max_batch,
                            segment_steps=args.segment_steps, progress=False, early_stop=early,
                            share_batch=not args.no_share_batch, noisy_contact=args.noisy_contact,
-                           merge_table=suite.TRISTATE[args.merge_table],
+                           merge_table=suite.MERGE_CHOICES[args.merge_table],
                            shrink=suite.TRISTATE[args.shrink], solver_loop=args.solver_loop,
-                           cholesky=args.cholesky).resolved()
+                           cholesky=args.cholesky, linesearch=args.linesearch).resolved()
     ev = suite.Evaluator(cfg, log=lambda *a: None)
     if args.duration_s is not None:
         import dataclasses
@@ -76,7 +79,7 @@ def main(argv=None) -> int:
     print(f"device: {jax.devices()[0].device_kind} ({jax.default_backend()}), policy: {pol.label}, "
           f"early stop: {early}, segment: {args.segment_steps} steps, noisy contact: {args.noisy_contact}, "
           f"merge table: {cfg.merge_table}, shrink: {cfg.shrink}, solver loop: {cfg.solver_loop}, "
-          f"cholesky: {cfg.cholesky}", flush=True)
+          f"cholesky: {cfg.cholesky}, linesearch: {cfg.linesearch}", flush=True)
     t = time.perf_counter()
     cold = ev.evaluate(pol)
     t_cold = time.perf_counter() - t

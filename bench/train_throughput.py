@@ -3,6 +3,7 @@
     python bench/train_throughput.py                                   # GPU: config1, preset gpu-paper (15 M steps)
     python bench/train_throughput.py --preset gpu --total-steps 3000000                 # another recipe, shorter
     python bench/train_throughput.py --env toy --preset cpu-smoke --num-envs 256        # CPU, quick
+    python bench/train_throughput.py --env-override cholesky=unrolled --env-override linesearch=while
 
 Prints, for the device it runs on:
   env only  : the wrapped, vmapped environment stepped with uniform random actions in [-1, 1] inside one
@@ -79,6 +80,8 @@ def main(argv=None):
     ap.add_argument("--minibatch-size", type=int)
     ap.add_argument("--epochs", type=int)
     ap.add_argument("--total-steps", type=int)
+    ap.add_argument("--env-override", action="append", default=[], metavar="FIELD=VALUE",
+                    help="an environment-config field, as train.py's (e.g. cholesky=unrolled); repeatable")
     ap.add_argument("--env-seconds", type=float, default=10.0, help="how long to time env-only stepping")
     ap.add_argument("--json", help="also write the numbers to this file")
     args = ap.parse_args(argv)
@@ -91,13 +94,14 @@ def main(argv=None):
     over = {k: v for k, v in dict(num_envs=args.num_envs, unroll_length=args.unroll_length,
                                   minibatch_size=args.minibatch_size, num_epochs=args.epochs,
                                   total_env_steps=args.total_steps).items() if v is not None}
+    env_over = dict(configs.parse_env_override(x) for x in args.env_override)
     cfg = configs.make_config(args.config, preset=args.preset, env=args.env, checkpoint_every_updates=0,
-                              log_every_updates=10**9, ppo_overrides=over)
+                              log_every_updates=10**9, ppo_overrides=over, env_overrides=env_over)
     configs.validate(cfg, len(jax.devices()))
     dev = jax.devices()[0]
     print(f"device: {dev.device_kind} x {len(jax.devices())} ({jax.default_backend()}), jax {jax.__version__}")
     p = cfg.ppo
-    print(f"{cfg.name} on {cfg.env}: {p.num_envs} envs x {p.unroll_length} steps = {p.samples_per_update} "
+    print(f"{cfg.name} on {cfg.env} {cfg.env_overrides}: {p.num_envs} envs x {p.unroll_length} steps = {p.samples_per_update} "
           f"samples/update, minibatch {p.minibatch_size}, {p.num_epochs} epochs, {p.num_updates} updates")
 
     t0 = time.perf_counter()
@@ -128,6 +132,7 @@ def main(argv=None):
                epochs=p.num_epochs, total_steps=steps, train_wall_s=train_wall,
                train_first_update_s=first_update_wall, train_steps_per_s=rate_train, build_s=build_s,
                imports_s=imports_s, process_to_train_end_s=process_s, preset=args.preset,
+               env_overrides=cfg.env_overrides,
                env_steps_per_s=env_r["steps_per_s"], env_compile_s=env_r["compile_s"],
                ratio=rate_train / env_r["steps_per_s"])
     if args.json:

@@ -1,4 +1,4 @@
-"""Two optional replacements inside MJX (``mujoco.mjx._src``), both off by default.
+"""Three optional replacements inside MJX (``mujoco.mjx._src``), all off by default.
 
 ``EnvConfig.solver_loop`` — the constraint solver's iteration loop (``solver.solve``):
   "while" (MJX's): a ``jax.lax.while_loop`` of at most ``opt.iterations`` (8 in ``assets/biped.xml``) Newton
@@ -8,6 +8,15 @@
   stopped keeps its value (``where(cond, body(x), x)``): the iterations the batched ``while_loop`` applies, so
   the same result, with no predicate read back (XLA knows the trip count); it costs the iterations a converged
   batch would have skipped.
+
+``EnvConfig.linesearch`` — the loop of the solver's line search (``solver._linesearch``, at most
+``opt.ls_iterations`` = 8 bracket updates per solver iteration, each evaluating three points):
+  "scan" (MJX's ``_while_loop_scan``): a ``lax.scan`` of exactly ``ls_iterations`` steps, each a ``lax.cond``
+  that skips the update once the search has converged. Under ``vmap`` the ``cond`` becomes a select of both
+  branches, so every step computes its three points for every environment, converged or not.
+  "while": ``jax.lax.while_loop`` of the same ``cond`` and ``body``: the same updates for every environment
+  (a batched ``while_loop`` freezes an environment whose predicate is false), but the batch stops after the
+  largest number of steps any environment needs, at the price of one predicate read-back per step on a GPU.
 
 ``EnvConfig.cholesky`` — MJX's dense Cholesky factorisations and solves: the mass matrix (``smooth.factor_m``,
 ``smooth.solve_m``: once per physics step) and the Newton step's ``H x = g`` (``solver._update_gradient``,
@@ -20,11 +29,11 @@ H = M + J' D J: once per solver iteration):
   ``mjx.Data`` is the upper factor either way); equal to the library routine up to float32 rounding (summation
   order); a non-positive pivot gives NaN, as the library does.
 
-Only the ``jax`` name of those two modules is redirected, once, to a proxy that looks at thread-local settings:
-with no ``patched`` block active (any other caller, any other thread) every name is ``jax``'s own. Written
-against mujoco-mjx 3.17 (``solve`` is the only ``while_loop`` of ``solver.py``, whose line search already uses a
-scan; the ``cho_factor`` / ``cho_solve`` calls above are the only ones on the path of ``mjx.step`` with Euler
-integration).
+Only the ``jax`` name of those two modules and ``solver._while_loop_scan`` are redirected, once, to stand-ins
+that look at thread-local settings: with no ``patched`` block active (any other caller, any other thread) every
+name is MJX's own. Written against mujoco-mjx 3.17 (``solve`` is the only ``while_loop`` of ``solver.py`` and
+``_linesearch`` the only caller of ``_while_loop_scan``; the ``cho_factor`` / ``cho_solve`` calls above are the
+only ones on the path of ``mjx.step`` with Euler integration).
 """
 
 from __future__ import annotations
@@ -38,6 +47,7 @@ from mujoco.mjx._src import smooth as _smooth
 from mujoco.mjx._src import solver as _solver
 
 LOOPS = ("while", "fixed")          # EnvConfig.solver_loop
+LINESEARCH = ("scan", "while")      # EnvConfig.linesearch
 CHOLESKY = ("xla", "unrolled")      # EnvConfig.cholesky
 _local = threading.local()
 
@@ -53,6 +63,14 @@ def _while_loop(cond_fun, body_fun, init_val):
         return jax.tree_util.tree_map(lambda a, b: jnp.where(go, a, b), new, val), None
 
     return jax.lax.scan(one, init_val, None, length=trips)[0]
+
+
+def _linesearch_loop(cond_fun, body_fun, init_val, max_iter):
+    """Stands in for ``solver._while_loop_scan`` (MJX's line-search loop); its ``cond_fun`` already stops at
+    ``max_iter`` (``ls_iter >= opt.ls_iterations``)."""
+    if getattr(_local, "linesearch", "scan") == "while":
+        return jax.lax.while_loop(cond_fun, body_fun, init_val)
+    return _MJX_LINESEARCH_LOOP(cond_fun, body_fun, init_val, max_iter)
 
 
 def cholesky_unrolled(a: jax.Array) -> jax.Array:
@@ -130,7 +148,12 @@ class _Proxy:
         return getattr(self._target, name)
 
 
+_MJX_LINESEARCH_LOOP = _solver._while_loop_scan
+
+
 def _install() -> None:
+    if _solver._while_loop_scan is _MJX_LINESEARCH_LOOP:
+        _solver._while_loop_scan = _linesearch_loop
     for module in (_solver, _smooth):
         if isinstance(module.jax, _Proxy):
             continue
@@ -143,20 +166,25 @@ def _install() -> None:
 
 
 @contextlib.contextmanager
-def patched(loop: str = "while", cholesky: str = "xla", trips: int = 8):
+def patched(loop: str = "while", cholesky: str = "xla", trips: int = 8, linesearch: str = "scan"):
     """While tracing inside this block (this thread only), MJX's solver uses ``loop`` (one of ``LOOPS``; "fixed"
-    runs ``trips`` iterations: pass the model's ``opt.iterations``) and ``cholesky`` (one of ``CHOLESKY``)."""
+    runs ``trips`` iterations: pass the model's ``opt.iterations``), ``cholesky`` (one of ``CHOLESKY``) and
+    ``linesearch`` (one of ``LINESEARCH``)."""
     if loop not in LOOPS:
         raise ValueError(f"solver_loop={loop!r}: expected one of {LOOPS}")
     if cholesky not in CHOLESKY:
         raise ValueError(f"cholesky={cholesky!r}: expected one of {CHOLESKY}")
+    if linesearch not in LINESEARCH:
+        raise ValueError(f"linesearch={linesearch!r}: expected one of {LINESEARCH}")
     if int(trips) < 1:
         raise ValueError(f"trips={trips} must be >= 1 (the model's opt.iterations)")
     _install()
-    before = (getattr(_local, "trips", None), getattr(_local, "cholesky", "xla"))
+    before = (getattr(_local, "trips", None), getattr(_local, "cholesky", "xla"),
+              getattr(_local, "linesearch", "scan"))
     _local.trips = int(trips) if loop == "fixed" else None
     _local.cholesky = cholesky
+    _local.linesearch = linesearch
     try:
         yield
     finally:
-        _local.trips, _local.cholesky = before
+        _local.trips, _local.cholesky, _local.linesearch = before

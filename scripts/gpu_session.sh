@@ -14,8 +14,11 @@
 #   bash scripts/gpu_session.sh best-flags                # the XLA_FLAGS of the fastest bench-eval variant
 #   bash scripts/gpu_session.sh bench-step                # what a noisy control step costs with MJX's solver
 #                                                         # as is and with mjx_biped/mjx_solver.py's unrolled
-#                                                         # Cholesky solves; STEP_CB=1 adds command buffers that
-#                                                         # unroll loops, STEP_TRACE=1 profiler traces
+#                                                         # Cholesky solves and while_loop line search;
+#                                                         # STEP_CB=1 adds command buffers that unroll loops,
+#                                                         # STEP_TRACE=1 profiler traces
+#   bash scripts/gpu_session.sh best-step                 # the --cholesky/--linesearch flags of bench-step's
+#                                                         # fastest row at its largest batch
 # The working tree with `.whl/` must stay under the tool's 64 MiB: since 2026-12-16 it does only without the
 # pyopengl and glfw wheels (move them out of `.whl/` unless the call renders videos).
 # Everything is written under $OUT (the device tool brings it back; at most 8 files). TRAIN_TIMEOUT (s, default 400) bounds a
@@ -105,8 +108,9 @@ PY
     ;;
   bench-step)   # STEP_ENVS: batch sizes; STEP_STEPS: control steps per timed rollout
     envs=${STEP_ENVS:-4800 256}; n=${STEP_STEPS:-30}
-    timeout 150 python3 bench/env_throughput.py --num-envs $envs --steps "$n" --terrain noisy --no-raw \
-      --cholesky xla unrolled 2>&1 | grep -v warp | tee "$OUT/step_cost.txt"
+    timeout "${STEP_TIMEOUT:-240}" python3 bench/env_throughput.py --num-envs $envs --steps "$n" --terrain noisy \
+      --no-raw --cholesky xla unrolled --linesearch ${STEP_LS:-scan while} 2>&1 | grep -v warp \
+      | tee "$OUT/step_cost.txt"
     if [ "${STEP_CB:-0}" = 1 ]; then
       cb="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL"
       XLA_FLAGS="$cb --xla_gpu_command_buffer_unroll_loops=true" timeout 150 python3 bench/env_throughput.py \
@@ -123,5 +127,9 @@ PY
       tail -n 40 "$OUT/step_traces.txt"
     fi
     ;;
-  *) echo "usage: $0 bench-env | train [CONFIG [ARGS]] | best | bench-train [CONFIG] | eval CKPT... | bench-eval [ARGS] | best-flags | bench-step" >&2; exit 2 ;;
+  best-step)   # rows of step_cost.txt: terrain loop cholesky linesearch num_envs ... ms/step (last column)
+    awk '$1 == "noisy/planes" && $5 ~ /^[0-9]+$/ {print $5, $NF, $3, $4}' "$OUT/step_cost.txt" \
+      | sort -k1,1nr -k2,2n | head -1 | awk '{print "--cholesky " $3 " --linesearch " $4}'
+    ;;
+  *) echo "usage: $0 bench-env | train [CONFIG [ARGS]] | best | bench-train [CONFIG] | eval CKPT... | bench-eval [ARGS] | best-flags | bench-step | best-step" >&2; exit 2 ;;
 esac

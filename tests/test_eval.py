@@ -294,7 +294,7 @@ def evaluated(tmp_path_factory):
     pol = P.load(root / "run")
     demos = tuple(d for d in D.DEMOS)
     # merge_table: velocity, rotation and noisy share one pool on the noisy-planes env (the GPU default)
-    ev = suite.Evaluator(suite.EvalConfig(demos=demos, merge_table=True, **TINY), log=lambda *a: None)
+    ev = suite.Evaluator(suite.EvalConfig(demos=demos, merge_table="all", **TINY), log=lambda *a: None)
     # shorten every demo so the CPU test stays small (the grids keep their quick shapes)
     import dataclasses
     ev.demos = [dataclasses.replace(d, duration_s=min(d.duration_s, 1.5), warmup_s=min(d.warmup_s, 0.5))
@@ -396,18 +396,29 @@ def test_shrink_ladder_and_pools():
     with pytest.raises(ValueError, match="factor"):
         shrink_ladder(10, 2, factor=1.0)
     full = D.make_demos()
-    pools = suite.plan(full, merge_table=True)
+    pools = suite.plan(full, merge_table="all")
     assert [(t, suite.pool_name(g)) for t, g in pools][:2] == [("noisy", "velocity+rotation+noisy"), ("plane", "tracking")]
     assert sum(len(g) for _, g in pools) == len(full)
     assert suite.batch_sizes(pools)["velocity+rotation+noisy"] == 205 + 930 + 4800
+    by_terrain = suite.plan(full, merge_table="terrain")
+    assert [(t, suite.pool_name(g)) for t, g in by_terrain][:3] == [
+        ("plane", "velocity+rotation"), ("noisy", "noisy"), ("plane", "tracking")]
+    assert sorted(d.name for _, g in by_terrain for d in g) == sorted(d.name for d in full)
+    assert suite.batch_sizes(by_terrain)["velocity+rotation"] == 205 + 930
     assert [suite.pool_name(g) for _, g in suite.plan(full)] == [d.name for d in full]
-    assert [suite.pool_name(g) for _, g in suite.plan(D.make_demos(("noisy", "walk")), True)] == ["noisy", "walk"]
+    for merge in ("all", "terrain"):
+        assert [suite.pool_name(g) for _, g in suite.plan(D.make_demos(("noisy", "walk")), merge)] == ["noisy", "walk"]
+    with pytest.raises(ValueError, match="merge_table='on'"):
+        suite.plan(full, "on")
     cpu = suite.EvalConfig().resolved("cpu")
     gpu = suite.EvalConfig().resolved("gpu")
-    assert (cpu.merge_table, cpu.shrink, gpu.merge_table, gpu.shrink) == (False, False, True, True)
-    assert suite.EvalConfig(noisy_contact="hfield").resolved("gpu").merge_table is False
+    assert (cpu.merge_table, cpu.shrink, gpu.merge_table, gpu.shrink) == ("off", False, "all", True)
+    assert suite.EvalConfig(noisy_contact="hfield").resolved("gpu").merge_table == "off"
+    assert suite.EvalConfig(noisy_contact="hfield", merge_table="terrain").resolved("gpu").merge_table == "terrain"
     with pytest.raises(ValueError, match="noisy_contact='planes'"):
-        suite.EvalConfig(noisy_contact="hfield", merge_table=True).resolved("gpu")
+        suite.EvalConfig(noisy_contact="hfield", merge_table="all").resolved("gpu")
+    with pytest.raises(ValueError, match="merge_table=True"):
+        suite.EvalConfig(merge_table=True).resolved("gpu")
 
 
 def test_video_frames_have_the_requested_size(evaluated, tmp_path):

@@ -1,4 +1,5 @@
-"""``mjx_biped.mjx_solver``: the fixed-trip solver loop and the unrolled Cholesky solves give MJX's own results."""
+"""``mjx_biped.mjx_solver``: the fixed-trip solver loop, the unrolled Cholesky solves and the while_loop line search
+give MJX's own results."""
 
 import jax
 import jax.numpy as jnp
@@ -14,7 +15,7 @@ from mjx_biped.env.config import EnvConfig
 N_PHYSICS_STEPS = 250
 
 
-def _rollout(mx, qpos0, torques, loop="while", cholesky="xla"):
+def _rollout(mx, qpos0, torques, loop="while", cholesky="xla", linesearch="scan"):
     def one(qpos, u):
         d = mjx.make_data(mx).replace(qpos=qpos)
 
@@ -23,7 +24,7 @@ def _rollout(mx, qpos0, torques, loop="while", cholesky="xla"):
             return d, (d.qpos, jnp.abs(d.qfrc_constraint).sum())
         return jax.lax.scan(body, d, u)[1]
 
-    with mjx_solver.patched(loop, cholesky, mx.opt.iterations):
+    with mjx_solver.patched(loop, cholesky, mx.opt.iterations, linesearch):
         return jax.jit(jax.vmap(one)).lower(qpos0, torques).compile()(qpos0, torques)
 
 
@@ -45,25 +46,49 @@ def contact_rollouts():
         qpos0.append(np.concatenate([[0.0, 0.005 - low], q]))
     qpos0 = jnp.asarray(np.array(qpos0), jnp.float32)
     torques = jnp.asarray(20.0 * rng.standard_normal((n, N_PHYSICS_STEPS, mc.nu)), jnp.float32)
-    runs = {v: _rollout(mx, qpos0, torques, *v) for v in [("while", "xla"), ("fixed", "xla"), ("while", "unrolled")]}
-    assert float(jnp.abs(runs["while", "xla"][1]).max()) > 1.0, "no contact force: the solver was not exercised"
+    variants = [("while", "xla", "scan"), ("fixed", "xla", "scan"), ("while", "unrolled", "scan"),
+                ("while", "xla", "while")]
+    runs = {v: _rollout(mx, qpos0, torques, *v) for v in variants}
+    assert float(jnp.abs(runs[MJX][1]).max()) > 1.0, "no contact force: the solver was not exercised"
     return runs
 
 
+MJX = ("while", "xla", "scan")          # MJX's own solver
+
+
 def _max_dqpos_from_mjx(contact_rollouts, variant, label):
-    q_mjx, q_var = contact_rollouts["while", "xla"][0], contact_rollouts[variant][0]
+    q_mjx, q_var = contact_rollouts[MJX][0], contact_rollouts[variant][0]
     err = float(jnp.abs(q_var - q_mjx).max())
     print(f"{label}: max |dqpos| = {err:.2e} over {N_PHYSICS_STEPS} steps")
     return err, bool(jnp.all(q_var == q_mjx))
 
 
 def test_fixed_trip_loop_matches_mjx_while_loop_through_contacts(contact_rollouts):
-    err, _ = _max_dqpos_from_mjx(contact_rollouts, ("fixed", "xla"), "fixed vs while solver loop")
+    err, _ = _max_dqpos_from_mjx(contact_rollouts, ("fixed", "xla", "scan"), "fixed vs while solver loop")
     assert err < 1e-5
 
 
+def test_while_loop_line_search_matches_mjx_scan_through_contacts(contact_rollouts):
+    err, _ = _max_dqpos_from_mjx(contact_rollouts, ("while", "xla", "while"), "while vs scan line search")
+    assert err < 1e-5
+
+
+def test_line_search_loop_is_a_while_loop_only_when_asked():
+    def count_up(x):                                  # MJX's calling convention: cond stops at max_iter itself
+        return mjx_solver._linesearch_loop(lambda v: v < 5, lambda v: v + 1, x, 8)
+    # a fresh function per trace: JAX caches a trace by function, not by the thread-local setting
+    with mjx_solver.patched("while", "xla", 8, "while"):
+        inside = jax.make_jaxpr(lambda x: count_up(x))(0)
+        assert int(jax.jit(lambda x: count_up(x))(0)) == 5
+    outside = jax.make_jaxpr(lambda x: count_up(x))(0)
+    assert "while[" in str(inside) and "scan[" not in str(inside)
+    assert "scan[" in str(outside)
+    assert int(jax.jit(lambda x: count_up(x))(0)) == 5
+
+
 def test_unrolled_cholesky_matches_mjx_through_contacts(contact_rollouts):
-    err, identical = _max_dqpos_from_mjx(contact_rollouts, ("while", "unrolled"), "unrolled vs library Cholesky")
+    err, identical = _max_dqpos_from_mjx(contact_rollouts, ("while", "unrolled", "scan"),
+                                         "unrolled vs library Cholesky")
     assert err < 1e-3                                  # float32 rounding through 250 contact steps
     assert not identical, "identical to the bit: the unrolled solve was not used"
 
@@ -98,7 +123,7 @@ def test_unrolled_cholesky_of_an_indefinite_matrix_is_nan():
 
 
 def test_outside_the_block_the_solver_is_mjx_own():
-    with mjx_solver.patched("fixed", "unrolled", 8):
+    with mjx_solver.patched("fixed", "unrolled", 8, "while"):
         pass
     from mujoco.mjx._src import smooth, solver
     for module in (solver, smooth):
@@ -107,6 +132,9 @@ def test_outside_the_block_the_solver_is_mjx_own():
         assert module.jax.scipy.linalg.solve is jax.scipy.linalg.solve
     assert getattr(mjx_solver._local, "trips", None) is None           # but inactive after the block
     assert getattr(mjx_solver._local, "cholesky", "xla") == "xla"
+    assert getattr(mjx_solver._local, "linesearch", "scan") == "scan"
+    assert solver._while_loop_scan is mjx_solver._linesearch_loop                   # redirected once ...
+    assert mjx_solver._MJX_LINESEARCH_LOOP.__module__ == solver.__name__             # ... to MJX's own by default
 
 
 def test_bad_values_are_named():
@@ -120,3 +148,8 @@ def test_bad_values_are_named():
         EnvConfig(solver_loop="scan")
     with pytest.raises(ValueError, match="cholesky"):
         EnvConfig(cholesky="lu")
+    with pytest.raises(ValueError, match="linesearch='bisect'"):
+        with mjx_solver.patched("while", "xla", 8, "bisect"):
+            pass
+    with pytest.raises(ValueError, match="linesearch"):
+        EnvConfig(linesearch="fixed")

@@ -306,7 +306,7 @@ class BipedEnv(Env):
             d = mjx.step(m_now, d.replace(ctrl=tau))
             return (d, tau), None
 
-        with mjx_solver.patched(cfg.solver_loop, cfg.cholesky, m.opt.iterations):
+        with mjx_solver.patched(cfg.solver_loop, cfg.cholesky, m.opt.iterations, cfg.linesearch):
             (data, tau), _ = jax.lax.scan(substep, (data0, info["tau_nm"]), None, length=cfg.n_substeps)
 
         time_s = info["time_s"] + cfg.ctrl_dt_s

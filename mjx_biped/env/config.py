@@ -80,6 +80,7 @@ class EnvConfig:
     noisy_contact: str = "planes"            # noisy ground contact: "planes" (per-sphere tangent planes) | "hfield"
     solver_loop: str = "while"               # MJX solver iterations: "while" (MJX's) | "fixed" (mjx_biped.mjx_solver)
     cholesky: str = "xla"                    # MJX's Cholesky solves: "xla" (MJX's) | "unrolled" (mjx_biped.mjx_solver)
+    linesearch: str = "scan"                 # MJX's line-search loop: "scan" (MJX's) | "while" (mjx_biped.mjx_solver)
     rsi: bool = True                         # Reference State Initialisation; False: phase 0 every episode
     rsi_window_s: Optional[float] = None     # 0: whole cycle; > 0: start time ~ U(0, window) (preset)
     rsi_root_velocity: str = "zero"          # torso velocity at reset: "zero" (authors) | "command" (v_cmd forward)
@@ -167,6 +168,8 @@ class EnvConfig:
             fail("solver_loop", self.solver_loop, f"one of {mjx_solver.LOOPS} (see mjx_biped.mjx_solver)")
         if self.cholesky not in mjx_solver.CHOLESKY:
             fail("cholesky", self.cholesky, f"one of {mjx_solver.CHOLESKY} (see mjx_biped.mjx_solver)")
+        if self.linesearch not in mjx_solver.LINESEARCH:
+            fail("linesearch", self.linesearch, f"one of {mjx_solver.LINESEARCH} (see mjx_biped.mjx_solver)")
         lo, hi = terrain_lib.AMPLITUDE_RANGE_M
         if not lo <= self.noisy_amplitude_m <= hi:
             fail("noisy_amplitude_m", self.noisy_amplitude_m, f"an amplitude in [{lo}, {hi}] m")

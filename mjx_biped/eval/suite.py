@@ -5,12 +5,14 @@ terrain, commands and durations replacing the training distributions; one enviro
 ("plane": flat and ramps, with the tracking demo's command knots; "noisy": the per-sphere-plane noisy
 ground) and one compiled ``Rollout`` per (environment, network architecture).
 
-Pools (``plan``): each demo runs as one pool of slots on its terrain's environment, except that with
-``merge_table`` (the GPU default) the Table-1 demos - velocity, rotation, noisy - run as ONE pool on the
-noisy environment, their flat and ramp trials being zero-amplitude profiles with the ramp added
-(``BipedEnv.contact_profile``: the same ground as the plane environment, up to float32 round-off). A GPU
-control step costs a fixed ~17.5 ms whatever the batch, so one pool of 5 935 trials costs about what the
-noisy grid alone does, where three pools cost the fixed part three times. Pools on one environment are
+Pools (``plan``): each demo runs as one pool of slots on its terrain's environment, except for the Table-1
+demos - velocity, rotation, noisy - under ``merge_table``: "all" (the GPU default) runs them as ONE pool on
+the noisy environment, their flat and ramp trials being zero-amplitude profiles with the ramp added
+(``BipedEnv.contact_profile``: the same ground as the plane environment, up to float32 round-off);
+"terrain" runs the Table-1 demos of one terrain as one pool (velocity + rotation on the plane environment,
+noisy alone); "off": one pool per demo. A GPU control step costs a fixed ~17.5 ms whatever the batch, so
+one pool costs about what its longest demo does alone, where separate pools pay the fixed part once each
+(H200 measurement: docs/performance.md). Pools on one environment are
 padded to shared batch sizes (``batch_sizes``) so they share compilations; with ``shrink`` (the GPU default)
 a pool shrinks as its trials finish (``Rollout.run_many``).
 
@@ -44,37 +46,48 @@ class EvalConfig:
     early_stop: bool = True               # a finished trial frees its slot (benchmarks of the worst case: False)
     share_batch: bool = True              # pad the demos of one environment to one batch size (one compilation)
     noisy_contact: str = "planes"         # contact model of the noisy planes (EnvConfig.noisy_contact)
-    merge_table: bool | None = None       # velocity, rotation, noisy as one pool (None: on a GPU; needs "planes")
+    merge_table: str | None = None        # Table-1 pools, one of MERGES (None: "all" on a GPU, else "off")
     shrink: bool | None = None            # shrink a pool as its trials finish (None: on a GPU)
     solver_loop: str = "while"            # MJX's solver loop (EnvConfig.solver_loop; "fixed": no GPU predicate reads)
     cholesky: str = "xla"                 # MJX's Cholesky solves (EnvConfig.cholesky; "unrolled": fused kernels)
+    linesearch: str = "scan"              # MJX's line-search loop (EnvConfig.linesearch; "while": stops early)
 
     def to_dict(self):
         return dataclasses.asdict(self)
 
+    def solver_options(self) -> dict:
+        """The EnvConfig fields of MJX's solver that the evaluation sets (``mjx_biped.mjx_solver``)."""
+        return {"solver_loop": self.solver_loop, "cholesky": self.cholesky, "linesearch": self.linesearch}
+
     def resolved(self, backend: str | None = None) -> "EvalConfig":
-        """This config with ``merge_table`` and ``shrink`` decided (None -> on for a GPU backend)."""
+        """This config with ``merge_table`` (None -> "all" on a GPU backend, else "off") and ``shrink``
+        (None -> on for a GPU backend) decided."""
         if backend is None:
             import jax
             backend = jax.default_backend()
         gpu = backend == "gpu"
-        merge = gpu if self.merge_table is None else bool(self.merge_table)
-        if merge and self.noisy_contact != "planes":
+        if self.merge_table is not None and self.merge_table not in MERGES:
+            raise ValueError(f"merge_table={self.merge_table!r}: expected one of {MERGES} or None (auto)")
+        merge = ("all" if gpu else "off") if self.merge_table is None else self.merge_table
+        if merge == "all" and self.noisy_contact != "planes":
             if self.merge_table:
-                raise ValueError(f"merge_table needs noisy_contact='planes' (ramps on the noisy ground), got "
-                                 f"{self.noisy_contact!r}")
-            merge = False
+                raise ValueError(f"merge_table='all' needs noisy_contact='planes' (ramps on the noisy ground), "
+                                 f"got {self.noisy_contact!r}")
+            merge = "off"
         return dataclasses.replace(self, merge_table=merge, shrink=gpu if self.shrink is None else bool(self.shrink))
+
+
+MERGES = ("off", "all", "terrain")      # EvalConfig.merge_table; see the module doc
 
 
 def slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("_") or "policy"
 
 
-def env_config_for(policy, terrain: str, on, noisy_contact: str = "planes", solver_loop: str = "while",
-                   cholesky: str = "xla"):
+def env_config_for(policy, terrain: str, on, noisy_contact: str = "planes", solver: dict | None = None):
     """The evaluation environment of ``terrain`` for ``policy``, long enough and with enough command knots
-    for every demo in ``on`` (the demos that run on it)."""
+    for every demo in ``on`` (the demos that run on it); ``solver``: EnvConfig fields of MJX's solver
+    (``EvalConfig.solver_options``), MJX's own where absent."""
     from mjx_biped.env.config import EnvConfig
     knots = 1
     for d in on:
@@ -83,8 +96,7 @@ def env_config_for(policy, terrain: str, on, noisy_contact: str = "planes", solv
     over = dict(policy.env_overrides)
     over.update(terrain=terrain, ramp_range_deg=(0.0, 0.0),
                 episode_length_s=max(d.duration_s for d in on), command_knots=knots,
-                command_knot_dt_s=demos_lib.TRACKING_KNOT_DT_S, solver_loop=solver_loop,
-                cholesky=cholesky)
+                command_knot_dt_s=demos_lib.TRACKING_KNOT_DT_S, **(solver or {}))
     if terrain == "noisy":
         over["noisy_contact"] = noisy_contact
     try:
@@ -94,20 +106,27 @@ def env_config_for(policy, terrain: str, on, noisy_contact: str = "planes", solv
                          f"this EnvConfig: {e}") from e
 
 
-def plan(demo_list, merge_table: bool = False) -> list[tuple[str, tuple]]:
+def plan(demo_list, merge_table: str = "off") -> list[tuple[str, tuple]]:
     """The pools of a run, in demo order: ``[(environment terrain, (demo, ...)), ...]``. Every demo is its own
-    pool on its terrain's environment, except that ``merge_table`` puts the Table-1 demos (when at least two
-    are asked for) into one pool on the noisy environment."""
-    merged = tuple(d for d in demo_list if d.name in demos_lib.TABLE_DEMOS) if merge_table else ()
-    if len(merged) < 2:
-        merged = ()
+    pool on its terrain's environment, except that ``merge_table`` (one of ``MERGES``) "all" puts the Table-1
+    demos (when at least two are asked for) into one pool on the noisy environment, and "terrain" the Table-1
+    demos of each terrain into one pool on that terrain's environment."""
+    if merge_table not in MERGES:
+        raise ValueError(f"merge_table={merge_table!r}: expected one of {MERGES}")
+    table = [d for d in demo_list if d.name in demos_lib.TABLE_DEMOS]
+    groups = []                                          # (terrain, demos) of each merged pool
+    if merge_table == "all":
+        groups = [("noisy", tuple(table))]
+    elif merge_table == "terrain":
+        groups = [(t, tuple(d for d in table if d.terrain == t)) for t in dict.fromkeys(d.terrain for d in table)]
+    groups = [(t, g) for t, g in groups if len(g) >= 2]
     pools = []
     for d in demo_list:
-        if d in merged:
-            if d is merged[0]:
-                pools.append(("noisy", merged))
-        else:
+        group = next(((t, g) for t, g in groups if d in g), None)
+        if group is None:
             pools.append((d.terrain, (d,)))
+        elif d is group[1][0]:
+            pools.append(group)
     return pools
 
 
@@ -121,7 +140,8 @@ def pool_size(demos, max_batch: int | None = None) -> int:
     return min(n, max_batch or n)
 
 
-TRISTATE = {"auto": None, "on": True, "off": False}     # the CLIs' --merge-table / --shrink -> EvalConfig
+TRISTATE = {"auto": None, "on": True, "off": False}     # the CLIs' --shrink -> EvalConfig.shrink
+MERGE_CHOICES = {"auto": None, "on": "all", "terrain": "terrain", "off": "off"}   # --merge-table -> merge_table
 
 
 SHARE_ALL_UP_TO = 64
@@ -190,7 +210,7 @@ class Evaluator:
         envs = {}
         for terrain in dict.fromkeys(t for t, _ in pools):
             on = [d for t, g in pools if t == terrain for d in g]
-            ecfg = env_config_for(policy, terrain, on, cfg.noisy_contact, cfg.solver_loop, cfg.cholesky)
+            ecfg = env_config_for(policy, terrain, on, cfg.noisy_contact, cfg.solver_options())
             envs[terrain] = self.env(ecfg)
             meta["env_configs"][terrain] = ecfg.to_dict()
         for terrain, group in pools:

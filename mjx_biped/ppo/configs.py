@@ -28,6 +28,7 @@ multiple of ``unroll_length``; the MLP shuffles single transitions, as Stable-Ba
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -189,6 +190,17 @@ SIZE_PRESETS: dict[str, dict[str, Any]] = {
 }
 SIZE_PRESET_RUN = {"gpu": dict(checkpoint_every_updates=25), "gpu-paper": dict(checkpoint_every_updates=25),
                    "cpu": dict(checkpoint_every_updates=20), "cpu-smoke": dict(checkpoint_every_updates=10)}
+
+
+def parse_env_override(item: str) -> tuple[str, Any]:
+    """``FIELD=VALUE`` (the CLIs' ``--env-override``) -> (FIELD, VALUE parsed as JSON, else the string)."""
+    if "=" not in item:
+        raise ValueError(f"--env-override {item!r}: expected FIELD=VALUE")
+    k, v = item.split("=", 1)
+    try:
+        return k.strip(), json.loads(v)
+    except json.JSONDecodeError:
+        return k.strip(), v
 
 
 def make_config(name: str = "config1", preset: str | None = None, env: str = "biped",
