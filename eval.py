@@ -47,15 +47,17 @@ def parse_args(argv=None):
     p.add_argument("--merge-table", choices=("auto", "on", "terrain", "off"), default="auto",
                    help="pools of the Table-1 demos: on = velocity, rotation and noisy as one pool on the "
                         "noisy-planes environment; terrain = velocity + rotation as one pool on the plane, noisy "
-                        "alone; off = one pool per demo (auto: on for a GPU; see mjx_biped.eval.suite)")
-    p.add_argument("--shrink", choices=("auto", "on", "off"), default="auto",
-                   help="shrink a pool's batch as its trials finish (auto: on a GPU; one compilation per size)")
+                        "alone; off = one pool per demo (auto: terrain on a GPU, off on a CPU; see mjx_biped.eval.suite)")
+    p.add_argument("--shrink", choices=("on", "off"), default="off",
+                   help="shrink a pool's batch as its trials finish (one compilation per size; measured no "
+                        "faster on a GPU)")
     p.add_argument("--solver-loop", choices=("while", "fixed"), default="while",
                    help="MJX's solver iterations as its while_loop (default) or a fixed-trip scan with the same "
                         "result and no GPU predicate reads (see mjx_biped.mjx_solver)")
-    p.add_argument("--cholesky", choices=("xla", "unrolled"), default="xla",
-                   help="MJX's Cholesky solves (mass matrix, Newton step): its cho_factor/cho_solve (default) "
-                        "or the same factorisation written out for XLA to fuse (see mjx_biped.mjx_solver)")
+    p.add_argument("--cholesky", choices=("auto", "xla", "unrolled"), default="auto",
+                   help="MJX's Cholesky solves (mass matrix, Newton step): its cho_factor/cho_solve (xla) or the "
+                        "same factorisation written out for XLA to fuse (unrolled; auto: unrolled on a GPU, where "
+                        "it is 16%% faster, xla on a CPU; see mjx_biped.mjx_solver)")
     p.add_argument("--linesearch", choices=("scan", "while"), default="scan",
                    help="MJX's line-search loop: its fixed-length scan (default) or a while_loop with the same "
                         "updates that stops when the batch has converged (see mjx_biped.mjx_solver)")
@@ -151,8 +153,9 @@ def main(argv=None) -> int:
     cfg = suite.EvalConfig(demos=demos, quick=args.quick, trials=args.trials, seed=args.seed,
                            max_batch=args.max_batch, progress=not args.no_progress,
                            noisy_contact=args.noisy_contact, merge_table=suite.MERGE_CHOICES[args.merge_table],
-                           shrink=suite.TRISTATE[args.shrink], solver_loop=args.solver_loop,
-                           cholesky=args.cholesky, linesearch=args.linesearch)
+                           shrink=args.shrink == "on", solver_loop=args.solver_loop,
+                           cholesky=None if args.cholesky == "auto" else args.cholesky,
+                           linesearch=args.linesearch)
     try:
         cfg = cfg.resolved()
     except ValueError as e:

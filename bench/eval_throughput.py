@@ -5,12 +5,13 @@
     python bench/eval_throughput.py --checkpoint RUN_DIR    # a trained policy (early stop then applies)
     python bench/eval_throughput.py --quick                 # CPU-sized grid
 
-A pool is one batched rollout: a demo, or on a GPU (``--merge-table auto``, = ``on``) the velocity, rotation and
-noisy demos together (``terrain``: velocity and rotation together, noisy alone; ``mjx_biped.eval.suite``),
-shrinking as its trials finish (``--shrink auto``). The whole grid runs twice in one process: the first run includes compilation ("cold"), the second is timed ("warm"). With an
-untrained policy every trial falls within a second, so early stopping (a fallen trial frees its slot) is
-switched off by default for untrained policies (--early-stop auto) and the whole horizon of every trial is
-simulated: the worst case, what a policy that never falls and never reaches the goal would cost.
+A pool is one batched rollout: a demo, or on a GPU (``--merge-table auto`` = ``terrain``) the velocity and
+rotation demos together and the noisy demo alone (``on``: all three together on the noisy planes;
+``mjx_biped.eval.suite``); ``--shrink on`` shrinks a pool as its trials finish. The whole grid runs twice in
+one process: the first run includes compilation ("cold"), the second is timed ("warm"). With an untrained
+policy every trial falls within a second, so early stopping (a fallen trial frees its slot) is switched off by
+default for untrained policies (--early-stop auto) and the whole horizon of every trial is simulated: the
+worst case, what a policy that never falls and never reaches the goal would cost.
 Prints a table; not a test.
 """
 
@@ -45,12 +46,13 @@ def main(argv=None) -> int:
                    help="ground contact of the noisy planes (EnvConfig.noisy_contact)")
     p.add_argument("--merge-table", choices=("auto", "on", "terrain", "off"), default="auto",
                    help="Table-1 pools: on = one on the noisy planes, terrain = one per terrain, off = one per "
-                        "demo (auto: on for a GPU)")
-    p.add_argument("--shrink", choices=("auto", "on", "off"), default="auto",
-                   help="shrink pools as trials finish (auto: on a GPU)")
+                        "demo (auto: terrain on a GPU, off on a CPU)")
+    p.add_argument("--shrink", choices=("on", "off"), default="off",
+                   help="shrink a pool's batch as its trials finish (one compilation per size; measured no "
+                        "faster on a GPU)")
     p.add_argument("--solver-loop", choices=("while", "fixed"), default="while",
                    help="MJX's solver loop (EnvConfig.solver_loop, mjx_biped.mjx_solver)")
-    p.add_argument("--cholesky", choices=("xla", "unrolled"), default="xla",
+    p.add_argument("--cholesky", choices=("auto", "xla", "unrolled"), default="auto",
                    help="MJX's Cholesky solves (EnvConfig.cholesky, mjx_biped.mjx_solver)")
     p.add_argument("--linesearch", choices=("scan", "while"), default="scan",
                    help="MJX's line-search loop (EnvConfig.linesearch, mjx_biped.mjx_solver)")
@@ -68,8 +70,9 @@ def main(argv=None) -> int:
                            segment_steps=args.segment_steps, progress=False, early_stop=early,
                            share_batch=not args.no_share_batch, noisy_contact=args.noisy_contact,
                            merge_table=suite.MERGE_CHOICES[args.merge_table],
-                           shrink=suite.TRISTATE[args.shrink], solver_loop=args.solver_loop,
-                           cholesky=args.cholesky, linesearch=args.linesearch).resolved()
+                           shrink=args.shrink == "on", solver_loop=args.solver_loop,
+                           cholesky=None if args.cholesky == "auto" else args.cholesky,
+                           linesearch=args.linesearch).resolved()
     ev = suite.Evaluator(cfg, log=lambda *a: None)
     if args.duration_s is not None:
         import dataclasses

@@ -368,7 +368,7 @@ def test_commands_reach_each_trial_and_slots_do_not_matter(evaluated):
 
 
 def test_merged_pool_shrinks_and_matches_the_refilled_slots(evaluated):
-    """The Table-1 pool run as one batch that shrinks as trials finish (15 -> 10 -> ... slots, the GPU path)
+    """The Table-1 pool run as one batch that shrinks as trials finish (15 -> 10 -> ... slots; `--shrink on`)
     gives every trial the traces the fixture's 2 refilled slots gave it, up to each fall (float32 round-off
     of other batch sizes aside), and simulates fewer slot steps than a batch that does not shrink."""
     ev, pol, res = evaluated["ev"], evaluated["pol"], evaluated["res"]
@@ -412,9 +412,10 @@ def test_shrink_ladder_and_pools():
         suite.plan(full, "on")
     cpu = suite.EvalConfig().resolved("cpu")
     gpu = suite.EvalConfig().resolved("gpu")
-    assert (cpu.merge_table, cpu.shrink, gpu.merge_table, gpu.shrink) == ("off", False, "all", True)
-    assert suite.EvalConfig(noisy_contact="hfield").resolved("gpu").merge_table == "off"
-    assert suite.EvalConfig(noisy_contact="hfield", merge_table="terrain").resolved("gpu").merge_table == "terrain"
+    assert (cpu.merge_table, cpu.cholesky, gpu.merge_table, gpu.cholesky) == ("off", "xla", "terrain", "unrolled")
+    assert not cpu.shrink and not gpu.shrink
+    assert suite.EvalConfig(cholesky="xla").resolved("gpu").cholesky == "xla"
+    assert suite.EvalConfig(noisy_contact="hfield").resolved("gpu").merge_table == "terrain"
     with pytest.raises(ValueError, match="noisy_contact='planes'"):
         suite.EvalConfig(noisy_contact="hfield", merge_table="all").resolved("gpu")
     with pytest.raises(ValueError, match="merge_table=True"):

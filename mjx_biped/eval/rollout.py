@@ -18,9 +18,9 @@ grid cells and the trial-to-slot assignment does not change any result: trial i 
 simulate after finishing repeat its last recorded values, which no metric reads (every metric stops at the
 fall, the goal or the time limit).
 
-Shrinking (``shrink=True``, the GPU default of the evaluation): once no trial is pending, finished trials'
-slots would idle to the end of the slowest trial, and a GPU step costs a fixed ~17.5 ms plus ~2.5 us per
-slot (H100, docs/performance.md). So between segments, once the running slots fit the next size of
+Shrinking (``shrink=True``; off by default since 2026-12-16: on a GPU it measured no faster, since the cost of a
+step barely falls with the batch, and each size costs a compilation): once no trial is pending, finished trials'
+slots would idle to the end of the slowest trial. So between segments, once the running slots fit the next size of
 ``shrink_ladder(B)`` (sizes falling by 1.5x), they are gathered (``_take``) into a batch of that size; the
 smaller sizes' segments and gathers compile on background threads while the first batch runs. A gather
 moves whole environments, so it changes no result beyond the batch-size round-off noted below.
