@@ -62,9 +62,9 @@ class EvalConfig:
 
     def resolved(self, backend: str | None = None) -> "EvalConfig":
         """This config with the GPU-dependent choices decided: ``merge_table`` None -> "terrain" on a GPU
-        backend, else "off"; ``cholesky`` None -> "unrolled" on a GPU backend (16 %
-        cheaper control steps there, the same results up to float32 rounding), else MJX's "xla". The GPU
-        choices are the fastest measured for the Table-1 grid (docs/performance.md, 2026-12-16)."""
+        backend, else "off"; ``cholesky`` None -> "unrolled" on a GPU backend (control steps 16 % cheaper on
+        an H200, 2 % on an H100; the same results up to float32 rounding), else MJX's "xla". The GPU choices
+        are the fastest of those measured for the Table-1 grid (docs/performance.md, 2026-12-16)."""
         if backend is None:
             import jax
             backend = jax.default_backend()
