@@ -86,6 +86,19 @@ def test_line_search_loop_is_a_while_loop_only_when_asked():
     assert int(jax.jit(lambda x: count_up(x))(0)) == 5
 
 
+def test_mjx_step_traces_its_line_search_as_asked():
+    """The trajectories of the two line-search loops are bit-identical, so check the traced program itself:
+    one mjx.step has MJX's solver while_loop and its line-search scan, or two while_loops."""
+    mx = mjx.put_model(M.load_model("world"), impl="jax")
+    d = mjx.make_data(mx)
+    loops = {}
+    for ls in mjx_solver.LINESEARCH:
+        with mjx_solver.patched("while", "xla", mx.opt.iterations, ls):
+            text = str(jax.make_jaxpr(lambda d: mjx.step(mx, d))(d))
+        loops[ls] = (text.count("while["), text.count("scan["))
+    assert loops == {"scan": (1, 1), "while": (2, 0)}
+
+
 def test_unrolled_cholesky_matches_mjx_through_contacts(contact_rollouts):
     err, identical = _max_dqpos_from_mjx(contact_rollouts, ("while", "unrolled", "scan"),
                                          "unrolled vs library Cholesky")
