@@ -9,8 +9,10 @@
 #   bash scripts/gpu_session.sh best                      # the TAG of this call's runs whose walk test did best
 #   bash scripts/gpu_session.sh eval CKPT...              # the full evaluation grid of exported checkpoints
 #   bash scripts/gpu_session.sh bench-eval [ARGS...]      # bench/eval_throughput.py ARGS once per XLA_FLAGS
-#                                                         # variant in $EVAL_FLAG_VARIANTS (default: XLA's
-#                                                         # defaults, then command buffers that include loops)
+#                                                         # variant in $EVAL_FLAG_VARIANTS, separated by ";":
+#                                                         # "default" (XLA's own), "cb" (command buffers that
+#                                                         # include loops), "cb-unroll" (cb + loops unrolled
+#                                                         # into the graphs) or literal flags; default "default"
 #   bash scripts/gpu_session.sh best-flags                # the XLA_FLAGS of the fastest bench-eval variant
 #   bash scripts/gpu_session.sh bench-step                # what a noisy control step costs with MJX's solver
 #                                                         # as is and with mjx_biped/mjx_solver.py's unrolled
@@ -18,7 +20,7 @@
 #                                                         # STEP_CB=1 adds command buffers that unroll loops,
 #                                                         # STEP_TRACE=1 profiler traces
 #   bash scripts/gpu_session.sh best-step                 # the --cholesky/--linesearch flags of bench-step's
-#                                                         # fastest row at its largest batch
+#                                                         # fastest row at its largest batch (XLA's defaults)
 # The working tree with `.whl/` must stay under the tool's 64 MiB: since 2026-12-16 it does only without the
 # pyopengl and glfw wheels (move them out of `.whl/` unless the call renders videos).
 # Everything is written under $OUT (the device tool brings it back; at most 8 files). TRAIN_TIMEOUT (s, default 400) bounds a
@@ -35,6 +37,8 @@ if ! python3 -c "import mujoco.mjx, brax" >/dev/null 2>&1; then
   export PYTHONPATH=/tmp/site:$PWD
 fi
 export PYTHONPATH=${PYTHONPATH:-}:$PWD PYTHONUNBUFFERED=1
+CB_FLAGS="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL"
+CB_UNROLL_FLAGS="$CB_FLAGS --xla_gpu_command_buffer_unroll_loops=true"
 command -v nvidia-smi >/dev/null && nvidia-smi --query-gpu=name,memory.total --format=csv,noheader > "$OUT/gpu.txt"
 mode=${1:-}; shift || true
 case "$mode" in
@@ -93,10 +97,10 @@ PY
     grep -v warp "$OUT/eval.log" | tail -30
     tar czf "$OUT/eval.tgz" -C /tmp eval
     ;;
-  bench-eval)   # one bench/eval_throughput.py run per XLA_FLAGS variant ("default" = XLA's own)
-    cb="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL"
-    for v in ${EVAL_FLAG_VARIANTS:-default $cb}; do
-      [ "$v" = default ] && f="" || f="$v"
+  bench-eval)   # one bench/eval_throughput.py run per XLA_FLAGS variant (see the header)
+    IFS=';' read -ra variants <<< "${EVAL_FLAG_VARIANTS:-default}"
+    for v in "${variants[@]}"; do
+      case "$v" in default) f="" ;; cb) f="$CB_FLAGS" ;; cb-unroll) f="$CB_UNROLL_FLAGS" ;; *) f="$v" ;; esac
       echo "== XLA_FLAGS='$f'" | tee -a "$OUT/eval_throughput${BENCH_TAG:-}.txt"
       XLA_FLAGS="$f" timeout "${BENCH_TIMEOUT:-300}" python3 bench/eval_throughput.py "$@" 2>&1 | grep -v warp \
         | tee -a "$OUT/eval_throughput${BENCH_TAG:-}.txt"
@@ -111,9 +115,8 @@ PY
     timeout "${STEP_TIMEOUT:-240}" python3 bench/env_throughput.py --num-envs $envs --steps "$n" --terrain noisy \
       --no-raw --cholesky xla unrolled --linesearch ${STEP_LS:-scan while} 2>&1 | grep -v warp \
       | tee "$OUT/step_cost.txt"
-    if [ "${STEP_CB:-0}" = 1 ]; then
-      cb="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL"
-      XLA_FLAGS="$cb --xla_gpu_command_buffer_unroll_loops=true" timeout 150 python3 bench/env_throughput.py \
+    if [ "${STEP_CB:-0}" = 1 ]; then   # with the fixed-trip solver loop every loop of a step can be unrolled
+      XLA_FLAGS="$CB_UNROLL_FLAGS" timeout 150 python3 bench/env_throughput.py \
         --num-envs $envs --steps "$n" --terrain noisy --no-raw --solver-loop fixed --cholesky xla unrolled \
         2>&1 | grep -v warp | tee -a "$OUT/step_cost.txt"
     fi
@@ -128,7 +131,8 @@ PY
     fi
     ;;
   best-step)   # rows of step_cost.txt: terrain loop cholesky linesearch num_envs ... ms/step (last column)
-    awk '$1 == "noisy/planes" && $5 ~ /^[0-9]+$/ {print $5, $NF, $3, $4}' "$OUT/step_cost.txt" \
+    # (the rows of MJX's while_loop solver loop: those of the first table, XLA's default flags)
+    awk '$1 == "noisy/planes" && $2 == "while" && $5 ~ /^[0-9]+$/ {print $5, $NF, $3, $4}' "$OUT/step_cost.txt" \
       | sort -k1,1nr -k2,2n | head -1 | awk '{print "--cholesky " $3 " --linesearch " $4}'
     ;;
   *) echo "usage: $0 bench-env | train [CONFIG [ARGS]] | best | bench-train [CONFIG] | eval CKPT... | bench-eval [ARGS] | best-flags | bench-step | best-step" >&2; exit 2 ;;
