@@ -17,6 +17,8 @@
   "while": ``jax.lax.while_loop`` of the same ``cond`` and ``body``: the same updates for every environment
   (a batched ``while_loop`` freezes an environment whose predicate is false), but the batch stops after the
   largest number of steps any environment needs, at the price of one predicate read-back per step on a GPU.
+  Measured (H200, 4 800 noisy envs, docs/performance.md): 39 % slower than "scan"; the read-backs cost more than
+  the skipped steps save. Bit-identical trajectories on a CPU.
 
 ``EnvConfig.cholesky`` — MJX's dense Cholesky factorisations and solves: the mass matrix (``smooth.factor_m``,
 ``smooth.solve_m``: once per physics step) and the Newton step's ``H x = g`` (``solver._update_gradient``,
@@ -33,7 +35,9 @@ Only the ``jax`` name of those two modules and ``solver._while_loop_scan`` are r
 that look at thread-local settings: with no ``patched`` block active (any other caller, any other thread) every
 name is MJX's own. Written against mujoco-mjx 3.17 (``solve`` is the only ``while_loop`` of ``solver.py`` and
 ``_linesearch`` the only caller of ``_while_loop_scan``; the ``cho_factor`` / ``cho_solve`` calls above are the
-only ones on the path of ``mjx.step`` with Euler integration).
+only ones on the path of ``mjx.step`` with Euler integration). The settings act while a function is traced:
+JAX reuses a function's cached trace whatever the block says, so trace inside the block (``BipedEnv.step``
+enters it on every trace).
 """
 
 from __future__ import annotations
