@@ -21,6 +21,8 @@ import sys
 import time
 from pathlib import Path
 
+from mjx_biped.eval import cli          # flag definitions only: MuJoCo is imported later, after MUJOCO_GL
+
 
 def parse_args(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
@@ -41,26 +43,7 @@ def parse_args(argv=None):
                    help="split demos into chunks of at most this many trials (default: no split)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--video-size", default="640x480", help="video WIDTHxHEIGHT (even, <= 640x480)")
-    p.add_argument("--noisy-contact", choices=("planes", "hfield"), default="planes",
-                   help="ground contact of the noisy planes: per-sphere tangent planes (default) or MuJoCo's "
-                        "height field (as in results measured before 2026-12-15; see mjx_biped.terrain)")
-    p.add_argument("--merge-table", choices=("auto", "on", "terrain", "off"), default="auto",
-                   help="pools of the Table-1 demos: on = velocity, rotation and noisy as one pool on the "
-                        "noisy-planes environment; terrain = velocity + rotation as one pool on the plane, noisy "
-                        "alone; off = one pool per demo (auto: terrain on a GPU, off on a CPU; see mjx_biped.eval.suite)")
-    p.add_argument("--shrink", choices=("on", "off"), default="off",
-                   help="shrink a pool's batch as its trials finish (one compilation per size; measured no "
-                        "faster on a GPU)")
-    p.add_argument("--solver-loop", choices=("while", "fixed"), default="while",
-                   help="MJX's solver iterations as its while_loop (default) or a fixed-trip scan with the same "
-                        "result and no GPU predicate reads (see mjx_biped.mjx_solver)")
-    p.add_argument("--cholesky", choices=("auto", "xla", "unrolled"), default="auto",
-                   help="MJX's Cholesky solves (mass matrix, Newton step): its cho_factor/cho_solve (xla) or the "
-                        "same factorisation written out for XLA to fuse (unrolled; auto: unrolled on a GPU, where "
-                        "it is 2-16%% faster, xla on a CPU; see mjx_biped.mjx_solver)")
-    p.add_argument("--linesearch", choices=("scan", "while"), default="scan",
-                   help="MJX's line-search loop: its fixed-length scan (default) or a while_loop with the same "
-                        "updates that stops when the batch has converged (see mjx_biped.mjx_solver)")
+    cli.add_pool_arguments(p)
     p.add_argument("--compile-cache", metavar="DIR",
                    help="persistent XLA compilation cache: a second evaluation of the same setup skips compiling")
     return p.parse_args(argv)
@@ -151,11 +134,7 @@ def main(argv=None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     cfg = suite.EvalConfig(demos=demos, quick=args.quick, trials=args.trials, seed=args.seed,
-                           max_batch=args.max_batch, progress=not args.no_progress,
-                           noisy_contact=args.noisy_contact, merge_table=suite.MERGE_CHOICES[args.merge_table],
-                           shrink=args.shrink == "on", solver_loop=args.solver_loop,
-                           cholesky=None if args.cholesky == "auto" else args.cholesky,
-                           linesearch=args.linesearch)
+                           max_batch=args.max_batch, progress=not args.no_progress, **cli.pool_options(args))
     try:
         cfg = cfg.resolved()
     except ValueError as e:

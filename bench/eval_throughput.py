@@ -28,6 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 
 def main(argv=None) -> int:
+    from mjx_biped.eval import cli
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--checkpoint", help="a checkpoint path (default: an untrained config1 policy)")
     p.add_argument("--config", default="config1", help="configuration of the untrained policy")
@@ -42,20 +43,7 @@ def main(argv=None) -> int:
                    help="override every demo's duration (per-step cost measurements only: not the real grid)")
     p.add_argument("--no-share-batch", action="store_true",
                    help="run each demo at its own batch size (one compilation per demo, no padding)")
-    p.add_argument("--noisy-contact", choices=("planes", "hfield"), default="planes",
-                   help="ground contact of the noisy planes (EnvConfig.noisy_contact)")
-    p.add_argument("--merge-table", choices=("auto", "on", "terrain", "off"), default="auto",
-                   help="Table-1 pools: on = one on the noisy planes, terrain = one per terrain, off = one per "
-                        "demo (auto: terrain on a GPU, off on a CPU)")
-    p.add_argument("--shrink", choices=("on", "off"), default="off",
-                   help="shrink a pool's batch as its trials finish (one compilation per size; measured no "
-                        "faster on a GPU)")
-    p.add_argument("--solver-loop", choices=("while", "fixed"), default="while",
-                   help="MJX's solver loop (EnvConfig.solver_loop, mjx_biped.mjx_solver)")
-    p.add_argument("--cholesky", choices=("auto", "xla", "unrolled"), default="auto",
-                   help="MJX's Cholesky solves (EnvConfig.cholesky, mjx_biped.mjx_solver)")
-    p.add_argument("--linesearch", choices=("scan", "while"), default="scan",
-                   help="MJX's line-search loop (EnvConfig.linesearch, mjx_biped.mjx_solver)")
+    cli.add_pool_arguments(p)
     p.add_argument("--compile-cache", metavar="DIR", help="persistent XLA compilation cache")
     args = p.parse_args(argv)
     if args.compile_cache:
@@ -68,11 +56,7 @@ def main(argv=None) -> int:
     demos = tuple(d for d in args.demos.split(",") if d)
     cfg = suite.EvalConfig(demos=demos, quick=args.quick, trials=args.trials, max_batch=args.max_batch,
                            segment_steps=args.segment_steps, progress=False, early_stop=early,
-                           share_batch=not args.no_share_batch, noisy_contact=args.noisy_contact,
-                           merge_table=suite.MERGE_CHOICES[args.merge_table],
-                           shrink=args.shrink == "on", solver_loop=args.solver_loop,
-                           cholesky=None if args.cholesky == "auto" else args.cholesky,
-                           linesearch=args.linesearch).resolved()
+                           share_batch=not args.no_share_batch, **cli.pool_options(args)).resolved()
     ev = suite.Evaluator(cfg, log=lambda *a: None)
     if args.duration_s is not None:
         import dataclasses

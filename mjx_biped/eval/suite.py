@@ -144,7 +144,6 @@ def pool_size(demos, max_batch: int | None = None) -> int:
     return min(n, max_batch or n)
 
 
-MERGE_CHOICES = {"auto": None, "on": "all", "terrain": "terrain", "off": "off"}   # --merge-table -> merge_table
 
 
 SHARE_ALL_UP_TO = 64
