@@ -100,8 +100,8 @@ def main() -> None:
           f"torso_actuation={a.torso_actuation}, {a.steps} control steps x 10 physics steps, "
           f"XLA_FLAGS={os.environ.get('XLA_FLAGS', '')!r}")
     print("raw = mjx.step of the environment's model as built (noisy planes: the planes unposed, i.e. flat)")
-    print(f"{'terrain':>14} {'loop':>6} {'cholesky':>9} {'lsearch':>7} {'num_envs':>9} {'env steps/s':>13} {'raw steps/s':>13} "
-          f"{'ratio':>7} {'raw physics steps/s':>20} {'env ms/step':>12}")
+    print(f"{'terrain':>14} {'loop':>6} {'cholesky':>9} {'lsearch':>7} {'num_envs':>9} {'env steps/s':>13} "
+          f"{'raw steps/s':>13} {'ratio':>7} {'raw physics steps/s':>20} {'env ms/step':>12}")
     n_sub = 10
     cases = [(t, c, lp, ch, ls) for t in a.terrain for c in (a.noisy_contact if t == "noisy" else ["-"])
              for lp in a.solver_loop for ch in a.cholesky for ls in a.linesearch]
