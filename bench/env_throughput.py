@@ -11,10 +11,13 @@ constant controls, so the ratio env/raw is the overhead of everything but the ph
     python bench/env_throughput.py --cholesky xla unrolled          # MJX's Cholesky solves against unrolled ones
     python bench/env_throughput.py --linesearch scan while          # MJX's line-search scan against a while_loop
     python bench/env_throughput.py --no-raw --trace /tmp/trace      # env rate only, plus a profiler trace per row
+    python bench/env_throughput.py --policy assets/checkpoints/config1_h100_15M --no-raw   # a trained policy acts
 
 Prints a table: num_envs, env steps/s, raw steps/s (both in 10 ms control steps), ratio, and the raw rate in
 1 ms physics steps, and the milliseconds per control step of the environment. Timings exclude compilation; each
-row runs ``--steps`` control steps inside one jitted ``lax.scan`` after a warm-up call. ``--trace DIR`` records
+row runs ``--steps`` control steps inside one jitted ``lax.scan`` after a warm-up call. Actions are ``0.1 N(0, 1)`` noise, or with ``--policy CKPT`` the checkpoint's
+deterministic actions computed inside the scan (as the evaluation's rollout does; the robots then walk
+instead of falling). ``--trace DIR`` records
 one more environment rollout per row with ``jax.profiler.trace`` (TensorBoard/XProf format) into
 ``DIR/<terrain>_<loop>_<cholesky>_<linesearch>_<num_envs>``; ``XLA_FLAGS`` in the environment is printed in the header.
 """
@@ -26,6 +29,7 @@ import os
 import time
 
 import jax
+import jax.numpy as jnp
 from mujoco import mjx
 
 from mjx_biped import mjx_solver
@@ -44,8 +48,10 @@ def _time(fn, *args, repeats: int = 2) -> float:
 
 def bench(num_envs: int, steps: int, terrain: str, torso_actuation: str,
           noisy_contact: str = "planes", solver_loop: str = "while", raw: bool = True,
-          trace_dir: str | None = None, cholesky: str = "xla", linesearch: str = "scan") -> tuple[float, float]:
-    """(env, raw) control steps per second; raw is NaN with ``raw=False``."""
+          trace_dir: str | None = None, cholesky: str = "xla", linesearch: str = "scan",
+          policy=None) -> tuple[float, float]:
+    """(env, raw) control steps per second; raw is NaN with ``raw=False``. ``policy``: an
+    ``mjx_biped.eval.policy.Policy`` choosing the environment's actions (the raw rollout keeps the noise)."""
     env = BipedEnv(terrain=terrain, torso_actuation=torso_actuation, noisy_contact=noisy_contact,
                    solver_loop=solver_loop, cholesky=cholesky, linesearch=linesearch)
     state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), num_envs))
@@ -57,6 +63,19 @@ def bench(num_envs: int, steps: int, terrain: str, torso_actuation: str,
             s = jax.vmap(env.step)(s, a)
             return s, s.reward
         return jax.lax.scan(body, state, actions)[1]
+
+    if policy is not None:
+        apply = policy.apply_fn()
+
+        @jax.jit
+        def env_rollout(state, actions, params=policy.params, norm=policy.normalizer):
+            def body(c, _):
+                s, carry, first = c
+                carry, a = apply(norm, params, carry, s.obs, first)
+                s = jax.vmap(env.step)(s, a)
+                return (s, carry, jnp.zeros_like(first)), s.reward
+            c0 = (state, policy.nets.initial_carry(num_envs), jnp.ones((num_envs,), jnp.float32))
+            return jax.lax.scan(body, c0, None, length=actions.shape[0])[1]
 
     m = env.mx
     n_sub = env.config.n_substeps
@@ -95,10 +114,19 @@ def main() -> None:
     p.add_argument("--torso-actuation", default="world", choices=["world", "none"])
     p.add_argument("--no-raw", action="store_true", help="time the environment only (half the compilations)")
     p.add_argument("--trace", metavar="DIR", help="also record a profiler trace of one rollout per row")
+    p.add_argument("--policy", metavar="CKPT", help="a checkpoint whose deterministic actions drive the "
+                   "environment (default: 0.1 N(0, 1) noise)")
     a = p.parse_args()
+    policy = None
+    if a.policy:
+        from mjx_biped.eval import policy as policy_lib
+        policy = policy_lib.load(a.policy)
+        if policy.torso_actuation != a.torso_actuation:
+            p.error(f"--policy {a.policy} was trained with torso_actuation={policy.torso_actuation!r}, "
+                    f"not --torso-actuation {a.torso_actuation}")
     print(f"device: {jax.devices()[0].device_kind} ({jax.default_backend()}), "
           f"torso_actuation={a.torso_actuation}, {a.steps} control steps x 10 physics steps, "
-          f"XLA_FLAGS={os.environ.get('XLA_FLAGS', '')!r}")
+          f"XLA_FLAGS={os.environ.get('XLA_FLAGS', '')!r}, actions: {policy.label if policy else '0.1 N(0, 1)'}")
     print("raw = mjx.step of the environment's model as built (noisy planes: the planes unposed, i.e. flat)")
     print(f"{'terrain':>14} {'loop':>6} {'cholesky':>9} {'lsearch':>7} {'num_envs':>9} {'env steps/s':>13} "
           f"{'raw steps/s':>13} {'ratio':>7} {'raw physics steps/s':>20} {'env ms/step':>12}")
@@ -110,7 +138,8 @@ def main() -> None:
             name = terrain if terrain == "plane" else f"noisy/{contact}"
             trace = os.path.join(a.trace, f"{name.replace('/', '_')}_{loop}_{chol}_{ls}_{n}") if a.trace else None
             env_sps, raw_sps = bench(n, a.steps, terrain, a.torso_actuation,
-                                     contact if terrain == "noisy" else "planes", loop, not a.no_raw, trace, chol, ls)
+                                     contact if terrain == "noisy" else "planes", loop, not a.no_raw, trace, chol, ls,
+                                     policy)
             print(f"{name:>14} {loop:>6} {chol:>9} {ls:>7} {n:>9d} {env_sps:>13.0f} {raw_sps:>13.0f} "
                   f"{env_sps / raw_sps:>7.2f} {raw_sps * n_sub:>20.0f} {1e3 * n / env_sps:>12.2f}", flush=True)
 

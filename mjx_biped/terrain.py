@@ -38,6 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.interpolate import CubicSpline
 
+from mjx_biped import grid
 from mjx_biped.model import HFieldSpec
 
 MAX_RAMP_DEG = 15.0
@@ -121,21 +122,10 @@ def ground_height(x_m, ramp_rad=0.0, profile_m=None):
     return h
 
 
-def _cell(x_m, n):
-    """Index ``k`` of the grid cell ``[GRID_X_M[k], GRID_X_M[k + 1]]`` holding ``x_m`` (clipped to the
-    first and last cell) for a profile of ``n`` samples on the uniform grid."""
-    return jnp.clip(jnp.floor((x_m - X_START_M) / DX_M).astype(jnp.int32), 0, n - 2)
-
-
 def profile_at(profile_m, x_m):
-    """The linear interpolation of ``profile_m`` (``[n]`` heights on the uniform grid ``GRID_X_M``) at
-    ``x_m`` (any shape), held constant beyond the ends: ``jnp.interp(x_m, GRID_X_M, profile_m)`` computed
-    from the grid's spacing, with no search (``jnp.interp``'s binary search is an 11-step loop, run before
-    every physics step of the noisy planes)."""
-    h = jnp.asarray(profile_m)
-    k = _cell(x_m, h.shape[0])
-    t = jnp.clip((x_m - X_START_M) / DX_M - k, 0.0, 1.0)
-    return h[k] + t * (h[k + 1] - h[k])
+    """The linear interpolation of ``profile_m`` (heights on the uniform grid ``GRID_X_M``) at ``x_m`` (any
+    shape), held constant beyond the ends: ``jnp.interp(x_m, GRID_X_M, profile_m)`` with no search."""
+    return grid.interp_uniform(profile_m, X_START_M, DX_M, x_m)
 
 
 def nearest_ground_point(profile_m, x_m, z_m):
@@ -154,7 +144,7 @@ def nearest_ground_point(profile_m, x_m, z_m):
     n = h.shape[0]
     x0, dx = X_START_M, DX_M
     x_end = x0 + dx * (n - 1)
-    k = _cell(x_m, n)
+    k = grid.cell(x_m, x0, dx, n)
     seg = jnp.clip(k[..., None] + jnp.arange(-1, 2), 0, n - 2)                   # [..., 3] segment index
     ax, az = x0 + dx * seg, h[seg]
     bz = h[seg + 1]

@@ -412,7 +412,7 @@ def test_shrink_ladder_and_pools():
         suite.plan(full, "on")
     cpu = suite.EvalConfig().resolved("cpu")
     gpu = suite.EvalConfig().resolved("gpu")
-    assert (cpu.merge_table, cpu.cholesky, gpu.merge_table, gpu.cholesky) == ("off", "xla", "terrain", "unrolled")
+    assert (cpu.merge_table, cpu.cholesky, gpu.merge_table, gpu.cholesky) == ("off", "xla", "all", "unrolled")
     assert not cpu.shrink and not gpu.shrink
     assert suite.EvalConfig(cholesky="xla").resolved("gpu").cholesky == "xla"
     assert suite.EvalConfig(noisy_contact="hfield").resolved("gpu").merge_table == "terrain"

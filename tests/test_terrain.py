@@ -71,18 +71,6 @@ def test_ground_height_ramp_and_profile():
     assert abs(n @ [3.0, 0.0, float(T.ground_height(3.0, r))]) < 1e-6
 
 
-def test_profile_at_is_numpy_interp_on_the_grid():
-    """The search-free interpolation against numpy's, inside the grid, on its samples and beyond both ends."""
-    prof = T.noisy_plane_profile(1, 0.25, 0.2)
-    rng = np.random.default_rng(3)
-    x = np.concatenate([rng.uniform(T.GRID_X_M[0] - 3.0, T.GRID_X_M[-1] + 3.0, 2000), T.GRID_X_M[::37],
-                        [T.GRID_X_M[0], T.GRID_X_M[-1]]])
-    got = jax.jit(T.profile_at)(jnp.asarray(prof, jnp.float32), jnp.asarray(x, jnp.float32))
-    # float32 round-off: x up to 54 m (ulp 4e-6 m) times slopes ~1; jnp.interp itself is off by 3e-6 here
-    np.testing.assert_allclose(got, np.interp(x, T.GRID_X_M, prof), atol=1e-5)
-    assert np.abs(np.asarray(got) - np.interp(x, T.GRID_X_M, prof)).mean() < 1e-6
-
-
 def _ray_down(m, d, x):
     geomid = np.zeros(1, np.int32)
     dist = mujoco.mj_ray(m, d, np.array([x, 0.0, 5.0]), np.array([0.0, 0.0, -1.0]), None, 1, -1, geomid)

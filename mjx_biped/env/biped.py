@@ -41,6 +41,7 @@ import numpy as np
 from brax.envs.base import Env, State
 from mujoco import mjx
 
+from mjx_biped import grid
 from mjx_biped import model as model_lib
 from mjx_biped import mjx_solver
 from mjx_biped import terrain as terrain_lib
@@ -172,9 +173,7 @@ class BipedEnv(Env):
 
     # ------------------------------------------------------------------ reference
     def command(self, info, time_s):
-        knots = info["speed_knots_mps"]
-        t_knots = jnp.arange(knots.shape[0], dtype=jnp.float32) * self.config.command_knot_dt_s
-        return jnp.interp(time_s, t_knots, knots)
+        return grid.interp_uniform(info["speed_knots_mps"], 0.0, self.config.command_knot_dt_s, time_s)
 
     def _coefficients(self, speed_mps):
         """The generator's cycle for ``speed_mps``: (re, im, period_s); one network evaluation."""

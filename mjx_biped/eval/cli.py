@@ -16,7 +16,7 @@ def add_pool_arguments(p) -> None:
     p.add_argument("--merge-table", choices=tuple(MERGE_CHOICES), default="auto",
                    help="pools of the Table-1 demos: on = velocity, rotation and noisy as one pool on the "
                         "noisy-planes environment; terrain = velocity + rotation as one pool on the plane, noisy "
-                        "alone; off = one pool per demo (auto: terrain on a GPU, off on a CPU; see "
+                        "alone; off = one pool per demo (auto: on on a GPU, off on a CPU; see "
                         "mjx_biped.eval.suite)")
     p.add_argument("--shrink", choices=("on", "off"), default="off",
                    help="shrink a pool's batch as its trials finish (one compilation per size; measured no "

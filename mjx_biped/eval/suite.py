@@ -6,13 +6,13 @@ terrain, commands and durations replacing the training distributions; one enviro
 ground) and one compiled ``Rollout`` per (environment, network architecture).
 
 Pools (``plan``): each demo runs as one pool of slots on its terrain's environment, except for the Table-1
-demos - velocity, rotation, noisy - under ``merge_table``: "terrain" (the GPU default) runs the Table-1 demos
-of one terrain as one pool (velocity + rotation on the plane environment, noisy alone); "all" runs the three
-as ONE pool on the noisy environment, their flat and ramp trials being zero-amplitude profiles with the ramp
+demos - velocity, rotation, noisy - under ``merge_table``: "all" (the GPU default) runs the three as ONE pool on
+the noisy environment, their flat and ramp trials being zero-amplitude profiles with the ramp
 added (``BipedEnv.contact_profile``: the same ground as the plane environment, up to float32 round-off);
-"off": one pool per demo. A GPU control step costs a fixed ~17 ms whatever the batch, so a pool costs about
+"terrain" runs the Table-1 demos of one terrain as one pool (velocity + rotation on the plane environment,
+noisy alone); "off": one pool per demo. A GPU control step costs a fixed ~17 ms whatever the batch, so a pool costs about
 what its longest demo does alone, where separate pools pay the fixed part once each (H200, 2026-12-16,
-``docs/performance.md``: velocity + rotation as one pool 9.9 s, against 8.7 + 9.4 s as two). Pools on one
+``docs/performance.md``: velocity + rotation as one pool 9.9 s, against 8.7 + 9.4 s as two; H100, 2026-12-16: the whole grid as one pool 61.8 s against 69.7 s per terrain). Pools on one
 environment are padded to shared batch sizes (``batch_sizes``) so they share compilations; with ``shrink``
 (off by default: no gain measured, one compilation per size) a pool shrinks as its trials finish
 (``Rollout.run_many``).
@@ -47,7 +47,7 @@ class EvalConfig:
     early_stop: bool = True               # a finished trial frees its slot (benchmarks of the worst case: False)
     share_batch: bool = True              # pad the demos of one environment to one batch size (one compilation)
     noisy_contact: str = "planes"         # contact model of the noisy planes (EnvConfig.noisy_contact)
-    merge_table: str | None = None        # Table-1 pools, one of MERGES (None: "terrain" on a GPU, else "off")
+    merge_table: str | None = None        # Table-1 pools, one of MERGES (None: "all" on a GPU, else "off")
     shrink: bool = False                  # shrink a pool as its trials finish (measured no gain on a GPU)
     solver_loop: str = "while"            # MJX's solver loop (EnvConfig.solver_loop; "fixed": no GPU predicate reads)
     cholesky: str | None = None           # MJX's Cholesky solves (EnvConfig.cholesky; None: "unrolled" on a GPU)
@@ -61,8 +61,8 @@ class EvalConfig:
         return {"solver_loop": self.solver_loop, "cholesky": self.cholesky, "linesearch": self.linesearch}
 
     def resolved(self, backend: str | None = None) -> "EvalConfig":
-        """This config with the GPU-dependent choices decided: ``merge_table`` None -> "terrain" on a GPU
-        backend, else "off"; ``cholesky`` None -> "unrolled" on a GPU backend (control steps 16 % cheaper on
+        """This config with the GPU-dependent choices decided: ``merge_table`` None -> "all" on a GPU
+        backend ("terrain" with the height-field contact, which cannot hold ramps), else "off"; ``cholesky`` None -> "unrolled" on a GPU backend (control steps 16 % cheaper on
         an H200, 2 % on an H100; the same results up to float32 rounding), else MJX's "xla". The GPU choices
         are the fastest of those measured for the Table-1 grid (docs/performance.md, 2026-12-16)."""
         if backend is None:
@@ -71,12 +71,12 @@ class EvalConfig:
         gpu = backend == "gpu"
         if self.merge_table is not None and self.merge_table not in MERGES:
             raise ValueError(f"merge_table={self.merge_table!r}: expected one of {MERGES} or None (auto)")
-        merge = ("terrain" if gpu else "off") if self.merge_table is None else self.merge_table
+        merge = ("all" if gpu else "off") if self.merge_table is None else self.merge_table
         if merge == "all" and self.noisy_contact != "planes":
             if self.merge_table:
                 raise ValueError(f"merge_table='all' needs noisy_contact='planes' (ramps on the noisy ground), "
                                  f"got {self.noisy_contact!r}")
-            merge = "off"
+            merge = "terrain"
         cholesky = ("unrolled" if gpu else "xla") if self.cholesky is None else self.cholesky
         return dataclasses.replace(self, merge_table=merge, cholesky=cholesky)
 
