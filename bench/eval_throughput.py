@@ -95,16 +95,17 @@ def main(argv=None) -> int:
         print(f"{name}: " + "; ".join(f"{d}: " + " ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
                                                           for k, v in r[d]["scalars"].items())
                                       for d in r if not d.startswith("_")))
-    print("warm segments, per pool (batch size: segments, running slots at their start, ms per control step "
-          "min / mean / max):")
-    for name, pool in warm["_meta"]["pools"].items():
-        by_b = {}
-        for b, running, s in pool["segment_log"]:
-            by_b.setdefault(b, []).append((running, s * 1e3 / args.segment_steps))
-        print(f"  {name}: " + "; ".join(
-            f"B={b}: {len(v)} seg, running {max(r for r, _ in v)}-{min(r for r, _ in v)}, "
-            f"{min(m for _, m in v):.1f} / {np.mean([m for _, m in v]):.1f} / {max(m for _, m in v):.1f} ms"
-            for b, v in by_b.items()))
+    print("segments, per pass and pool (batch size: segments, running slots at their start, ms per control step "
+          "min / mean / max; the cold pass's first segment of a size includes its compilation):")
+    for label, r in (("cold", cold), ("warm", warm)):
+        for name, pool in r["_meta"]["pools"].items():
+            by_b = {}
+            for b, running, s in pool["segment_log"]:
+                by_b.setdefault(b, []).append((running, s * 1e3 / args.segment_steps))
+            print(f"  {label} {name}: " + "; ".join(
+                f"B={b}: {len(v)} seg, running {max(r for r, _ in v)}-{min(r for r, _ in v)}, "
+                f"{min(m for _, m in v):.1f} / {np.mean([m for _, m in v]):.1f} / {max(m for _, m in v):.1f} ms"
+                for b, v in by_b.items()))
     print(f"grid size: {tot_trials} trials; wall time: {t_warm:.1f} s warm, {t_cold:.1f} s cold (compilation and "
           f"environment construction included)")
     return 0

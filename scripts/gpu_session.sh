@@ -21,6 +21,8 @@
 #                                                         # STEP_TRACE=1 profiler traces
 #   bash scripts/gpu_session.sh best-step                 # the --cholesky/--linesearch flags of bench-step's
 #                                                         # fastest row at its largest batch (XLA's defaults)
+# MONITOR=1 logs the card's clocks, power and temperature every 2 s ($OUT/gpu_clocks.csv); PIN=gpu|CPULIST runs
+# the benches under taskset (see below). $OUT/gpu.txt holds the card, the CPUs and `nvidia-smi topo -m`.
 # The working tree with `.whl/` must stay under the tool's 64 MiB: since 2026-12-16 it does only without the
 # pyopengl and glfw wheels (move them out of `.whl/` unless the call renders videos).
 # Everything is written under $OUT (the device tool brings it back; at most 8 files). TRAIN_TIMEOUT (s, default 400) bounds a
@@ -39,7 +41,27 @@ fi
 export PYTHONPATH=${PYTHONPATH:-}:$PWD PYTHONUNBUFFERED=1
 CB_FLAGS="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL"
 CB_UNROLL_FLAGS="$CB_FLAGS --xla_gpu_command_buffer_unroll_loops=true"
-command -v nvidia-smi >/dev/null && nvidia-smi --query-gpu=name,memory.total --format=csv,noheader > "$OUT/gpu.txt"
+if command -v nvidia-smi >/dev/null; then
+  { nvidia-smi --query-gpu=name,memory.total,pci.bus_id --format=csv,noheader
+    echo "cpus: $(nproc); $(lscpu 2>/dev/null | grep -E '^(Model name|NUMA node[0-9]* CPU)' | tr -s ' ' | paste -sd ';')"
+    nvidia-smi topo -m 2>/dev/null; } > "$OUT/gpu.txt"
+  if [ "${MONITOR:-0}" = 1 ]; then   # the card's clocks, power and temperature every 2 s while this script runs
+    nvidia-smi --query-gpu=timestamp,clocks.sm,clocks.max.sm,power.draw,temperature.gpu,utilization.gpu \
+      --format=csv -l 2 > "$OUT/gpu_clocks.csv" 2>&1 &
+    trap 'kill %1 2>/dev/null' EXIT
+  fi
+fi
+# PIN: run the Python benches under taskset - "gpu" = the CPUs local to the GPU (sysfs local_cpulist), or a
+# literal CPU list ("2", "0-7"); the control step is bound by the host thread that launches its kernels
+pin=()
+if [ -n "${PIN:-}" ]; then
+  cpus=$PIN
+  if [ "$PIN" = gpu ]; then
+    bus=$(nvidia-smi --query-gpu=pci.bus_id --format=csv,noheader | head -1 | tr 'A-F' 'a-f')
+    cpus=$(cat "/sys/bus/pci/devices/${bus#0000}/local_cpulist" 2>/dev/null)
+  fi
+  [ -n "$cpus" ] && pin=(taskset -c "$cpus") && echo "pinned to CPUs $cpus" | tee -a "$OUT/gpu.txt"
+fi
 mode=${1:-}; shift || true
 case "$mode" in
   bench-env)
@@ -102,7 +124,7 @@ PY
     for v in "${variants[@]}"; do
       case "$v" in default) f="" ;; cb) f="$CB_FLAGS" ;; cb-unroll) f="$CB_UNROLL_FLAGS" ;; *) f="$v" ;; esac
       echo "== XLA_FLAGS='$f'" | tee -a "$OUT/eval_throughput${BENCH_TAG:-}.txt"
-      XLA_FLAGS="$f" timeout "${BENCH_TIMEOUT:-300}" python3 bench/eval_throughput.py "$@" 2>&1 | grep -v warp \
+      XLA_FLAGS="$f" timeout "${BENCH_TIMEOUT:-300}" "${pin[@]}" python3 bench/eval_throughput.py "$@" 2>&1 | grep -v warp \
         | tee -a "$OUT/eval_throughput${BENCH_TAG:-}.txt"
     done
     ;;
@@ -112,7 +134,7 @@ PY
     ;;
   bench-step)   # STEP_ENVS: batch sizes; STEP_STEPS: control steps per timed rollout
     envs=${STEP_ENVS:-4800 256}; n=${STEP_STEPS:-30}
-    timeout "${STEP_TIMEOUT:-240}" python3 bench/env_throughput.py --num-envs $envs --steps "$n" --terrain noisy \
+    timeout "${STEP_TIMEOUT:-240}" "${pin[@]}" python3 bench/env_throughput.py --num-envs $envs --steps "$n" --terrain noisy \
       --no-raw --cholesky xla unrolled --linesearch ${STEP_LS:-scan while} 2>&1 | grep -v warp \
       | tee "$OUT/step_cost.txt"
     if [ "${STEP_CB:-0}" = 1 ]; then   # with the fixed-trip solver loop every loop of a step can be unrolled
