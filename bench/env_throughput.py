@@ -15,11 +15,12 @@ constant controls, so the ratio env/raw is the overhead of everything but the ph
 
 Prints a table: num_envs, env steps/s, raw steps/s (both in 10 ms control steps), ratio, and the raw rate in
 1 ms physics steps, and the milliseconds per control step of the environment. Timings exclude compilation; each
-row runs ``--steps`` control steps inside one jitted ``lax.scan`` after a warm-up call. Actions are ``0.1 N(0, 1)`` noise, or with ``--policy CKPT`` the checkpoint's
-deterministic actions computed inside the scan (as the evaluation's rollout does; the robots then walk
-instead of falling). ``--trace DIR`` records
-one more environment rollout per row with ``jax.profiler.trace`` (TensorBoard/XProf format) into
-``DIR/<terrain>_<loop>_<cholesky>_<linesearch>_<num_envs>``; ``XLA_FLAGS`` in the environment is printed in the header.
+row runs ``--steps`` control steps inside one jitted ``lax.scan`` after a warm-up call. Actions are
+``0.1 N(0, 1)`` noise, or with ``--policy CKPT`` the checkpoint's deterministic actions computed inside the scan
+(as the evaluation's rollout does; the robots then walk instead of falling). ``--trace DIR`` records one more
+environment rollout per row with ``jax.profiler.trace`` (TensorBoard/XProf format) into
+``DIR/<terrain>_<loop>_<cholesky>_<linesearch>_<num_envs>``; ``XLA_FLAGS`` in the environment is printed in the
+header.
 """
 
 from __future__ import annotations

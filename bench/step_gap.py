@@ -100,8 +100,8 @@ def main() -> None:
         short_demo = dataclasses.replace(noisy, duration_s=a.run_s, warmup_s=min(noisy.warmup_s, a.run_s / 2))
         res = ro.run_many([short_demo], pol, batch=B, early_stop=True)[noisy.name]
         ms = [1e3 * t / S for _, _, t in res["segment_log"]]
-        print(f"{'F':<4} {f'run_many, {a.run_s} s trials, {len(ms)} segments (ms: ' + ' '.join(f'{m:.1f}' for m in ms) + ')':<58} "
-              f"{np.mean(ms):>8.2f}", flush=True)
+        what = f"run_many, {a.run_s} s trials, {len(ms)} segments (ms: " + " ".join(f"{m:.1f}" for m in ms) + ")"
+        print(f"{'F':<4} {what:<58} {np.mean(ms):>8.2f}", flush=True)
     if "G" in a.rows:
         state, c = demo, carry
         ms = []

@@ -10,10 +10,11 @@ demos - velocity, rotation, noisy - under ``merge_table``: "all" (the GPU defaul
 the noisy environment, their flat and ramp trials being zero-amplitude profiles with the ramp
 added (``BipedEnv.contact_profile``: the same ground as the plane environment, up to float32 round-off);
 "terrain" runs the Table-1 demos of one terrain as one pool (velocity + rotation on the plane environment,
-noisy alone); "off": one pool per demo. A GPU control step costs a fixed ~17 ms whatever the batch, so a pool costs about
-what its longest demo does alone, where separate pools pay the fixed part once each (H200, 2026-12-16,
-``docs/performance.md``: velocity + rotation as one pool 9.9 s, against 8.7 + 9.4 s as two; H100, 2026-12-16: the whole grid as one pool 61.8 s against 69.7 s per terrain). Pools on one
-environment are padded to shared batch sizes (``batch_sizes``) so they share compilations; with ``shrink``
+noisy alone); "off": one pool per demo. A GPU control step costs a fixed ~17 ms whatever the batch, so a pool
+costs about what its longest demo does alone, where separate pools pay the fixed part once each
+(``docs/performance.md``; H200: velocity + rotation as one pool 9.9 s, against 8.7 + 9.4 s as two; H100: the
+whole grid as one pool 61.8 s, against 69.7 s per terrain). Pools on one environment are padded to shared
+batch sizes (``batch_sizes``) so they share compilations; with ``shrink``
 (off by default: no gain measured, one compilation per size) a pool shrinks as its trials finish
 (``Rollout.run_many``).
 
@@ -62,8 +63,9 @@ class EvalConfig:
 
     def resolved(self, backend: str | None = None) -> "EvalConfig":
         """This config with the GPU-dependent choices decided: ``merge_table`` None -> "all" on a GPU
-        backend ("terrain" with the height-field contact, which cannot hold ramps), else "off"; ``cholesky`` None -> "unrolled" on a GPU backend (control steps 16 % cheaper on
-        an H200, 2 % on an H100; the same results up to float32 rounding), else MJX's "xla". The GPU choices
+        backend ("terrain" with the height-field contact, which cannot hold ramps), else "off"; ``cholesky``
+        None -> "unrolled" on a GPU backend (control steps 16 % cheaper on an H200, 1-2 % on an H100; the same
+        results up to float32 rounding), else MJX's "xla". The GPU choices
         are the fastest of those measured for the Table-1 grid (docs/performance.md, 2026-12-16)."""
         if backend is None:
             import jax
