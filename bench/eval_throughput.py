@@ -45,7 +45,11 @@ def main(argv=None) -> int:
                    help="run each demo at its own batch size (one compilation per demo, no padding)")
     cli.add_pool_arguments(p)
     p.add_argument("--compile-cache", metavar="DIR", help="persistent XLA compilation cache")
+    p.add_argument("--warm-passes", type=int, default=1,
+                   help="run the warm pass this many times and print each one's wall time (the table is the first)")
     args = p.parse_args(argv)
+    if args.warm_passes < 1:
+        p.error(f"--warm-passes {args.warm_passes}: expected >= 1")
     if args.compile_cache:
         from mjx_biped import compile_cache
         compile_cache.enable(args.compile_cache)
@@ -74,6 +78,11 @@ def main(argv=None) -> int:
     t = time.perf_counter()
     warm = ev.evaluate(pol)
     t_warm = time.perf_counter() - t
+    more = []
+    for _ in range(args.warm_passes - 1):
+        t = time.perf_counter()
+        ev.evaluate(pol)
+        more.append(time.perf_counter() - t)
     print(f"{'pool':<24} {'trials':>7} {'batches':>28} {'segments':>8} {'cold s':>8} {'warm s':>8} {'host s':>7} "
           f"{'rollouts/s':>11} {'env steps/s':>12} {'trial steps/s':>13}")
     tot_trials = tot_steps = tot_useful = 0
@@ -106,6 +115,9 @@ def main(argv=None) -> int:
                 f"B={b}: {len(v)} seg, running {max(r for r, _ in v)}-{min(r for r, _ in v)}, "
                 f"{min(m for _, m in v):.1f} / {np.mean([m for _, m in v]):.1f} / {max(m for _, m in v):.1f} ms"
                 for b, v in by_b.items()))
+    if more:
+        walls = [t_warm] + more
+        print(f"warm passes: {' '.join(f'{w:.1f}' for w in walls)} s (median {np.median(walls):.1f} s)")
     print(f"grid size: {tot_trials} trials; wall time: {t_warm:.1f} s warm, {t_cold:.1f} s cold (compilation and "
           f"environment construction included)")
     return 0

@@ -21,7 +21,8 @@
 #                                                         # STEP_TRACE=1 profiler traces
 #   bash scripts/gpu_session.sh best-step                 # the --cholesky/--linesearch flags of bench-step's
 #                                                         # fastest row at its largest batch (XLA's defaults)
-# MONITOR=1 logs the card's clocks, power and temperature every 2 s ($OUT/gpu_clocks.csv); PIN=gpu|CPULIST runs
+# MONITOR=1 logs the card's clocks, power and temperature every 2 s ($OUT/gpu_clocks.csv) and the CPUs' mean
+# clock ($OUT/cpu_mhz.txt); PIN=gpu|CPULIST runs
 # the benches under taskset (see below). $OUT/gpu.txt holds the card, the CPUs and `nvidia-smi topo -m`.
 # The working tree with `.whl/` must stay under the tool's 64 MiB: since 2026-12-16 it does only without the
 # pyopengl and glfw wheels (move them out of `.whl/` unless the call renders videos).
@@ -48,7 +49,10 @@ if command -v nvidia-smi >/dev/null; then
   if [ "${MONITOR:-0}" = 1 ]; then   # the card's clocks, power and temperature every 2 s while this script runs
     nvidia-smi --query-gpu=timestamp,clocks.sm,clocks.max.sm,power.draw,temperature.gpu,utilization.gpu \
       --format=csv -l 2 > "$OUT/gpu_clocks.csv" 2>&1 &
-    trap 'kill %1 2>/dev/null' EXIT
+    # and the host CPUs' mean clock (the step waits on the thread that launches its kernels)
+    while sleep 2; do echo "$(date -u +%T) $(awk '/^cpu MHz/ {s += $4; n++} END {if (n) printf "%.0f", s / n}' \
+      /proc/cpuinfo)"; done > "$OUT/cpu_mhz.txt" 2>&1 &
+    trap 'kill %1 %2 2>/dev/null' EXIT
   fi
 fi
 # PIN: run the Python benches under taskset - "gpu" = the CPUs local to the GPU (sysfs local_cpulist), or a
