@@ -102,7 +102,8 @@ def main(argv=None):
     print(f"device: {dev.device_kind} x {len(jax.devices())} ({jax.default_backend()}), jax {jax.__version__}")
     p = cfg.ppo
     print(f"{cfg.name} on {cfg.env} {cfg.env_overrides}: {p.num_envs} envs x {p.unroll_length} steps = "
-          f"{p.samples_per_update} samples/update, minibatch {p.minibatch_size}, {p.num_epochs} epochs, {p.num_updates} updates")
+          f"{p.samples_per_update} samples/update, minibatch {p.minibatch_size}, {p.num_epochs} epochs, "
+          f"{p.num_updates} updates")
 
     t0 = time.perf_counter()
     imports_s = t0 - t_import

@@ -27,7 +27,7 @@ def add_pool_arguments(p) -> None:
     p.add_argument("--cholesky", choices=("auto", "xla", "unrolled"), default="auto",
                    help="MJX's Cholesky solves (mass matrix, Newton step): its cho_factor/cho_solve (xla) or the "
                         "same factorisation written out for XLA to fuse (unrolled; auto: unrolled on a GPU, where "
-                        "it is 2-16%% faster, xla on a CPU; see mjx_biped.mjx_solver)")
+                        "it is 1-16%% faster, xla on a CPU; see mjx_biped.mjx_solver)")
     p.add_argument("--linesearch", choices=("scan", "while"), default="scan",
                    help="MJX's line-search loop: its fixed-length scan (default) or a while_loop with the same "
                         "updates that stops when the batch has converged (see mjx_biped.mjx_solver)")
