@@ -115,6 +115,8 @@ def main(argv=None) -> int:
                 f"B={b}: {len(v)} seg, running {max(r for r, _ in v)}-{min(r for r, _ in v)}, "
                 f"{min(m for _, m in v):.1f} / {np.mean([m for _, m in v]):.1f} / {max(m for _, m in v):.1f} ms"
                 for b, v in by_b.items()))
+            print(f"    each segment, ms per control step: "
+                  + " ".join(f"{s * 1e3 / args.segment_steps:.1f}" for _, _, s in pool["segment_log"]))
     if more:
         walls = [t_warm] + more
         print(f"warm passes: {' '.join(f'{w:.1f}' for w in walls)} s (median {np.median(walls):.1f} s)")

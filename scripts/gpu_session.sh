@@ -12,7 +12,9 @@
 #                                                         # variant in $EVAL_FLAG_VARIANTS, separated by ";":
 #                                                         # "default" (XLA's own), "cb" (command buffers that
 #                                                         # include loops), "cb-unroll" (cb + loops unrolled
-#                                                         # into the graphs) or literal flags; default "default"
+#                                                         # into the graphs), "noautotune" (XLA's kernel
+#                                                         # choices without timing them on the card) or
+#                                                         # literal flags; default "default"
 #   bash scripts/gpu_session.sh best-flags                # the XLA_FLAGS of the fastest bench-eval variant
 #   bash scripts/gpu_session.sh bench-step                # what a noisy control step costs with MJX's solver
 #                                                         # as is and with mjx_biped/mjx_solver.py's unrolled
@@ -21,8 +23,8 @@
 #                                                         # STEP_TRACE=1 profiler traces
 #   bash scripts/gpu_session.sh best-step                 # the --cholesky/--linesearch flags of bench-step's
 #                                                         # fastest row at its largest batch (XLA's defaults)
-# MONITOR=1 logs the card's clocks, power and temperature every 2 s ($OUT/gpu_clocks.csv) and the CPUs' mean
-# clock ($OUT/cpu_mhz.txt); PIN=gpu|CPULIST runs
+# MONITOR=1 logs the card's clocks, power, temperature and throttle reasons every 2 s ($OUT/gpu_clocks.csv) and
+# the CPUs' mean clock ($OUT/cpu_mhz.txt), appending across the steps of a call; PIN=gpu|CPULIST runs
 # the benches under taskset (see below). $OUT/gpu.txt holds the card, the CPUs and `nvidia-smi topo -m`.
 # The working tree with `.whl/` must stay under the tool's 64 MiB: since 2026-12-16 it does only without the
 # pyopengl and glfw wheels (move them out of `.whl/` unless the call renders videos).
@@ -42,16 +44,17 @@ fi
 export PYTHONPATH=${PYTHONPATH:-}:$PWD PYTHONUNBUFFERED=1
 CB_FLAGS="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL"
 CB_UNROLL_FLAGS="$CB_FLAGS --xla_gpu_command_buffer_unroll_loops=true"
+NOAUTOTUNE_FLAGS="--xla_gpu_autotune_level=0"   # XLA's default kernel choices, none timed on the card
 if command -v nvidia-smi >/dev/null; then
   { nvidia-smi --query-gpu=name,memory.total,pci.bus_id --format=csv,noheader
     echo "cpus: $(nproc); $(lscpu 2>/dev/null | grep -E '^(Model name|NUMA node[0-9]* CPU)' | tr -s ' ' | paste -sd ';')"
     nvidia-smi topo -m 2>/dev/null; } > "$OUT/gpu.txt"
   if [ "${MONITOR:-0}" = 1 ]; then   # the card's clocks, power and temperature every 2 s while this script runs
-    nvidia-smi --query-gpu=timestamp,clocks.sm,clocks.max.sm,power.draw,temperature.gpu,utilization.gpu \
-      --format=csv -l 2 > "$OUT/gpu_clocks.csv" 2>&1 &
+    nvidia-smi --query-gpu=timestamp,clocks.sm,clocks.max.sm,clocks.mem,power.draw,temperature.gpu,utilization.gpu,clocks_throttle_reasons.active \
+      --format=csv -l 2 >> "$OUT/gpu_clocks.csv" 2>&1 &
     # and the host CPUs' mean clock (the step waits on the thread that launches its kernels)
     while sleep 2; do echo "$(date -u +%T) $(awk '/^cpu MHz/ {s += $4; n++} END {if (n) printf "%.0f", s / n}' \
-      /proc/cpuinfo)"; done > "$OUT/cpu_mhz.txt" 2>&1 &
+      /proc/cpuinfo)"; done >> "$OUT/cpu_mhz.txt" 2>&1 &
     trap 'kill %1 %2 2>/dev/null' EXIT
   fi
 fi
@@ -126,7 +129,7 @@ PY
   bench-eval)   # one bench/eval_throughput.py run per XLA_FLAGS variant (see the header)
     IFS=';' read -ra variants <<< "${EVAL_FLAG_VARIANTS:-default}"
     for v in "${variants[@]}"; do
-      case "$v" in default) f="" ;; cb) f="$CB_FLAGS" ;; cb-unroll) f="$CB_UNROLL_FLAGS" ;; *) f="$v" ;; esac
+      case "$v" in default) f="" ;; cb) f="$CB_FLAGS" ;; cb-unroll) f="$CB_UNROLL_FLAGS" ;; noautotune) f="$NOAUTOTUNE_FLAGS" ;; *) f="$v" ;; esac
       echo "== XLA_FLAGS='$f'" | tee -a "$OUT/eval_throughput${BENCH_TAG:-}.txt"
       XLA_FLAGS="$f" timeout "${BENCH_TIMEOUT:-300}" "${pin[@]}" python3 bench/eval_throughput.py "$@" 2>&1 | grep -v warp \
         | tee -a "$OUT/eval_throughput${BENCH_TAG:-}.txt"
