@@ -413,7 +413,8 @@ def test_shrink_ladder_and_pools():
     cpu = suite.EvalConfig().resolved("cpu")
     gpu = suite.EvalConfig().resolved("gpu")
     assert (cpu.merge_table, cpu.cholesky, gpu.merge_table, gpu.cholesky) == ("off", "xla", "all", "unrolled")
-    assert not cpu.shrink and not gpu.shrink
+    assert cpu.shrink is False and gpu.shrink is True
+    assert suite.EvalConfig(shrink=False).resolved("gpu").shrink is False
     assert suite.EvalConfig(cholesky="xla").resolved("gpu").cholesky == "xla"
     assert suite.EvalConfig(noisy_contact="hfield").resolved("gpu").merge_table == "terrain"
     with pytest.raises(ValueError, match="noisy_contact='planes'"):

@@ -18,9 +18,10 @@ def add_pool_arguments(p) -> None:
                         "noisy-planes environment; terrain = velocity + rotation as one pool on the plane, noisy "
                         "alone; off = one pool per demo (auto: on on a GPU, off on a CPU; see "
                         "mjx_biped.eval.suite)")
-    p.add_argument("--shrink", choices=("on", "off"), default="off",
-                   help="shrink a pool's batch as its trials finish (one compilation per size; measured no "
-                        "faster on a GPU)")
+    p.add_argument("--shrink", choices=("auto", "on", "off"), default="auto",
+                   help="shrink a pool's batch as its trials finish (one compilation per size, all compiled "
+                        "in parallel at the start; auto: on on a GPU, where the H100's Table-1 grid takes 49.5 "
+                        "against 62.1 s, off on a CPU, where each size's compilation costs more than a --quick grid's idle slots)")
     p.add_argument("--solver-loop", choices=("while", "fixed"), default="while",
                    help="MJX's solver iterations as its while_loop (default) or a fixed-trip scan with the same "
                         "result and no GPU predicate reads (see mjx_biped.mjx_solver)")
@@ -36,5 +37,5 @@ def add_pool_arguments(p) -> None:
 def pool_options(args) -> dict:
     """``EvalConfig`` fields from the flags of ``add_pool_arguments``."""
     return {"noisy_contact": args.noisy_contact, "merge_table": MERGE_CHOICES[args.merge_table],
-            "shrink": args.shrink == "on", "solver_loop": args.solver_loop,
+            "shrink": {"auto": None, "on": True, "off": False}[args.shrink], "solver_loop": args.solver_loop,
             "cholesky": None if args.cholesky == "auto" else args.cholesky, "linesearch": args.linesearch}

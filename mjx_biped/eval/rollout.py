@@ -18,12 +18,13 @@ grid cells and the trial-to-slot assignment does not change any result: trial i 
 simulate after finishing repeat its last recorded values, which no metric reads (every metric stops at the
 fall, the goal or the time limit).
 
-Shrinking (``shrink=True``; off by default since 2026-12-16: on a GPU it measured no faster, since the cost of a
-step barely falls with the batch, and each size costs a compilation): once no trial is pending, finished trials'
-slots would idle to the end of the slowest trial. So between segments, once the running slots fit the next size of
-``shrink_ladder(B)`` (sizes falling by 1.5x), they are gathered (``_take``) into a batch of that size; the
-smaller sizes' segments and gathers compile on background threads while the first batch runs. A gather
-moves whole environments, so it changes no result beyond the batch-size round-off noted below.
+Shrinking (``shrink=True``; what ``eval.py`` does on a GPU): once no trial is pending, finished trials' slots
+would idle to the end of the slowest trial. So between segments, once the running slots fit the next size of
+``shrink_ladder(B)`` (sizes falling by 1.5x), they are gathered (``_take``) into a batch of that size. Every
+size's segment and gather start compiling at once, on background threads (XLA compiles without holding the
+GIL), beside the first size's. On an H100 a noisy control step costs 31-34 ms at 5 935 slots and 16 ms at 576:
+the Table-1 grid took 49.5 s warm shrinking, 62.1 s at a fixed batch (docs/performance.md, 2026-12-16). A
+gather moves whole environments, so it changes no result beyond the batch-size round-off noted below.
 
 Recorded per step (after the step): ``x_m``, ``terminated`` (env metrics), ``speed_cmd_mps``, ``phase``
 (env info), ``qpos`` (MJX state); index 0 of every trace is the state after the reset. The environment keeps
@@ -35,6 +36,7 @@ dynamics amplify (measured on CPU, trained policy: velocity MSE 0.05694 with 205
 
 from __future__ import annotations
 
+import os
 import time
 from concurrent.futures import ThreadPoolExecutor
 
@@ -50,7 +52,7 @@ ALWAYS_KEPT = ("x_m", "terminated", "speed_cmd_mps")
 SEGMENT_STEPS = 100
 SHRINK_MIN_BATCH = 256          # GPU: below a few hundred environments a step costs about the same
 SHRINK_MULTIPLE = 64
-COMPILE_THREADS = 4
+COMPILE_THREADS = max(2, min(8, os.cpu_count() or 2))   # a shrinking ladder's sizes compile in parallel
 SHRINK_FACTOR = 1.5             # idle slots cost ~2.5-3.5 us each per step; each size costs one compilation
 
 
@@ -233,12 +235,11 @@ class Rollout:
 
         state, first = reset_slots(np.arange(min(B, N)), None, np.zeros(B, np.float32))
         carry = self._initial_carry(B)
-        like = (state, carry)
+        if shrink:                                  # every size compiles in parallel, from the start
+            self._compile_async(policy, (state, carry), ladder)
         while (slot_trial >= 0).any():
             t_seg = time.perf_counter()
             state, carry, r = self._run_segment(policy, state, carry, jnp.asarray(first, jnp.float32))
-            if shrink and segments == 0:          # the smaller sizes compile while the first batch runs
-                self._compile_async(policy, like, ladder)
             segments += 1
             env_steps += S * B
             first = np.zeros(B, np.float32)

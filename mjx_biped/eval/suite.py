@@ -14,9 +14,9 @@ noisy alone); "off": one pool per demo. A GPU control step costs a fixed ~17 ms 
 costs about what its longest demo does alone, where separate pools pay the fixed part once each
 (``docs/performance.md``; H200: velocity + rotation as one pool 9.9 s, against 8.7 + 9.4 s as two; H100: the
 whole grid as one pool 61.8 s, against 69.7 s per terrain). Pools on one environment are padded to shared
-batch sizes (``batch_sizes``) so they share compilations; with ``shrink``
-(off by default: no gain measured, one compilation per size) a pool shrinks as its trials finish
-(``Rollout.run_many``).
+batch sizes (``batch_sizes``) so they share compilations; with ``shrink`` (the GPU default) a pool
+shrinks as its trials finish (``Rollout.run_many``; H100, whole grid as one pool: 49.5 s warm against
+62.1 s at a fixed batch, one compilation per size).
 
 Outputs under ``out/<policy slug>/``: ``<demo>.npz`` (the summary arrays) and ``results.json`` (scalars,
 timings per pool, the policy's source and config, the environment configs used).
@@ -49,7 +49,7 @@ class EvalConfig:
     share_batch: bool = True              # pad the demos of one environment to one batch size (one compilation)
     noisy_contact: str = "planes"         # contact model of the noisy planes (EnvConfig.noisy_contact)
     merge_table: str | None = None        # Table-1 pools, one of MERGES (None: "all" on a GPU, else "off")
-    shrink: bool = False                  # shrink a pool as its trials finish (measured no gain on a GPU)
+    shrink: bool | None = None            # shrink a pool as its trials finish (None: on a GPU, not on a CPU)
     solver_loop: str = "while"            # MJX's solver loop (EnvConfig.solver_loop; "fixed": no GPU predicate reads)
     cholesky: str | None = None           # MJX's Cholesky solves (EnvConfig.cholesky; None: "unrolled" on a GPU)
     linesearch: str = "scan"              # MJX's line-search loop (EnvConfig.linesearch; "while": stops early)
@@ -63,10 +63,13 @@ class EvalConfig:
 
     def resolved(self, backend: str | None = None) -> "EvalConfig":
         """This config with the GPU-dependent choices decided: ``merge_table`` None -> "all" on a GPU
-        backend ("terrain" with the height-field contact, which cannot hold ramps), else "off"; ``cholesky``
-        None -> "unrolled" on a GPU backend (control steps 16 % cheaper on an H200, 1-2 % on an H100; the same
-        results up to float32 rounding), else MJX's "xla". The GPU choices
-        are the fastest of those measured for the Table-1 grid (docs/performance.md, 2026-12-16)."""
+        backend ("terrain" with the height-field contact, which cannot hold ramps), else "off"; ``shrink``
+        None -> True on a GPU backend (a GPU step costs 16 ms at 576 slots against 31 ms at 5 935, so
+        gathering the running trials into smaller batches pays), else False (on a CPU each batch size
+        costs a compilation of tens of seconds, more than the short ``--quick`` grid's idle slots);
+        ``cholesky`` None -> "unrolled" on a GPU backend (control steps 16 % cheaper on an H200, 1-2 % on an
+        H100; the same results up to float32 rounding), else MJX's "xla". The GPU choices are the fastest of those measured for the Table-1 grid
+        (docs/performance.md, 2026-12-16)."""
         if backend is None:
             import jax
             backend = jax.default_backend()
@@ -80,7 +83,8 @@ class EvalConfig:
                                  f"got {self.noisy_contact!r}")
             merge = "terrain"
         cholesky = ("unrolled" if gpu else "xla") if self.cholesky is None else self.cholesky
-        return dataclasses.replace(self, merge_table=merge, cholesky=cholesky)
+        shrink = gpu if self.shrink is None else bool(self.shrink)
+        return dataclasses.replace(self, merge_table=merge, cholesky=cholesky, shrink=shrink)
 
 
 MERGES = ("off", "all", "terrain")      # EvalConfig.merge_table; see the module doc
