@@ -391,7 +391,8 @@ def test_merged_pool_shrinks_and_matches_the_refilled_slots(evaluated):
 def test_shrink_ladder_and_pools():
     from mjx_biped.eval import suite
     from mjx_biped.eval.rollout import shrink_ladder
-    assert shrink_ladder(5935) == (5935, 3968, 2688, 1792, 1216, 832, 576, 384, 256)
+    assert shrink_ladder(5935) == (5935, 3968, 2688, 1792, 1216, 832, 576)
+    assert shrink_ladder(5935, 256) == (5935, 3968, 2688, 1792, 1216, 832, 576, 384, 256)
     assert shrink_ladder(128) == (128,) and shrink_ladder(15, 2) == (15, 10, 7, 5, 4, 3, 2)
     with pytest.raises(ValueError, match="factor"):
         shrink_ladder(10, 2, factor=1.0)

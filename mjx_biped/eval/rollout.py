@@ -50,7 +50,7 @@ RECORD = ("x_m", "terminated", "speed_cmd_mps", "phase", "qpos")
 RESET_KEYS = ("speed_profile_mps", "ramp_rad", "terrain_id", "terrain_amplitude_m")
 ALWAYS_KEPT = ("x_m", "terminated", "speed_cmd_mps")
 SEGMENT_STEPS = 100
-SHRINK_MIN_BATCH = 256          # GPU: below a few hundred environments a step costs about the same
+SHRINK_MIN_BATCH = 512          # H100: a noisy step cost 15.3 ms at 576 slots and 16.5 ms at 384 (2026-12-16)
 SHRINK_MULTIPLE = 64
 COMPILE_THREADS = max(2, min(8, os.cpu_count() or 2))   # a shrinking ladder's sizes compile in parallel
 SHRINK_FACTOR = 1.5             # idle slots cost ~2.5-3.5 us each per step; each size costs one compilation
@@ -303,8 +303,8 @@ class Rollout:
 
 def shrink_ladder(batch: int, min_batch: int = SHRINK_MIN_BATCH, factor: float = SHRINK_FACTOR) -> tuple[int, ...]:
     """Batch sizes a shrinking pool steps down through: ``batch``, then each size divided by ``factor``
-    (rounded up, to a multiple of ``SHRINK_MULTIPLE`` above it), while at least ``min_batch`` (below a few
-    hundred environments a GPU step costs about the same whatever the batch: its kernels are launch-bound).
+    (rounded up, to a multiple of ``SHRINK_MULTIPLE`` above it), while at least ``min_batch`` (below about
+    500 environments a GPU step costs about the same whatever the batch: its kernels are latency-bound).
     A smaller factor wastes fewer idle slots and costs more compilations (on background threads)."""
     if batch < 1 or min_batch < 1 or not factor > 1:
         raise ValueError(f"batch={batch} and min_batch={min_batch} must be >= 1, factor={factor} > 1")
