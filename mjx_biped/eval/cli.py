@@ -20,8 +20,9 @@ def add_pool_arguments(p) -> None:
                         "mjx_biped.eval.suite)")
     p.add_argument("--shrink", choices=("auto", "on", "off"), default="auto",
                    help="shrink a pool's batch as its trials finish (one compilation per size, all compiled "
-                        "in parallel at the start; auto: on on a GPU, where the H100's Table-1 grid takes 49.5 "
-                        "against 62.1 s, off on a CPU, where each size's compilation costs more than a --quick grid's idle slots)")
+                        "in parallel at the start; auto: on on a GPU, where the H100's Table-1 grid takes 46-50 "
+                        "against 62 s, off on a CPU, where each size's compilation costs more than a --quick "
+                        "grid's idle slots)")
     p.add_argument("--solver-loop", choices=("while", "fixed"), default="while",
                    help="MJX's solver iterations as its while_loop (default) or a fixed-trip scan with the same "
                         "result and no GPU predicate reads (see mjx_biped.mjx_solver)")

@@ -20,10 +20,11 @@ fall, the goal or the time limit).
 
 Shrinking (``shrink=True``; what ``eval.py`` does on a GPU): once no trial is pending, finished trials' slots
 would idle to the end of the slowest trial. So between segments, once the running slots fit the next size of
-``shrink_ladder(B)`` (sizes falling by 1.5x), they are gathered (``_take``) into a batch of that size. Every
-size's segment and gather start compiling at once, on background threads (XLA compiles without holding the
-GIL), beside the first size's. On an H100 a noisy control step costs 31-34 ms at 5 935 slots and 16 ms at 576:
-the Table-1 grid took 49.5 s warm shrinking, 62.1 s at a fixed batch (docs/performance.md, 2026-12-16). A
+``shrink_ladder(B)`` (sizes falling by 1.5x, down to 576), they are gathered (``_take``) into a batch of that
+size. Every size's segment and gather start compiling at once, on background threads (XLA compiles without
+holding the GIL), beside the first size's. On an H100 a noisy control step costs 31-34 ms at 5 935 slots and
+15-17 ms at 576: the Table-1 grid took 45.6-50.2 s warm shrinking, 62.1 s at a fixed batch
+(docs/performance.md, 2026-12-16). A
 gather moves whole environments, so it changes no result beyond the batch-size round-off noted below.
 
 Recorded per step (after the step): ``x_m``, ``terminated`` (env metrics), ``speed_cmd_mps``, ``phase``

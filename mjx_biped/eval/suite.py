@@ -15,8 +15,8 @@ costs about what its longest demo does alone, where separate pools pay the fixed
 (``docs/performance.md``; H200: velocity + rotation as one pool 9.9 s, against 8.7 + 9.4 s as two; H100: the
 whole grid as one pool 61.8 s, against 69.7 s per terrain). Pools on one environment are padded to shared
 batch sizes (``batch_sizes``) so they share compilations; with ``shrink`` (the GPU default) a pool
-shrinks as its trials finish (``Rollout.run_many``; H100, whole grid as one pool: 49.5 s warm against
-62.1 s at a fixed batch, one compilation per size).
+shrinks as its trials finish (``Rollout.run_many``; H100, whole grid as one pool: 45.6-50.2 s warm
+against 62.1 s at a fixed batch, one compilation per size).
 
 Outputs under ``out/<policy slug>/``: ``<demo>.npz`` (the summary arrays) and ``results.json`` (scalars,
 timings per pool, the policy's source and config, the environment configs used).
