@@ -49,9 +49,9 @@ if command -v nvidia-smi >/dev/null; then
   { nvidia-smi --query-gpu=name,memory.total,pci.bus_id --format=csv,noheader
     echo "cpus: $(nproc); $(lscpu 2>/dev/null | grep -E '^(Model name|NUMA node[0-9]* CPU)' | tr -s ' ' | paste -sd ';')"
     nvidia-smi topo -m 2>/dev/null; } > "$OUT/gpu.txt"
-  if [ "${MONITOR:-0}" = 1 ]; then   # the card's clocks, power and temperature every 2 s while this script runs
-    nvidia-smi --query-gpu=timestamp,clocks.sm,clocks.max.sm,clocks.mem,power.draw,temperature.gpu,utilization.gpu,clocks_throttle_reasons.active \
-      --format=csv -l 2 >> "$OUT/gpu_clocks.csv" 2>&1 &
+  if [ "${MONITOR:-0}" = 1 ]; then   # the card's clocks, power, temperature every 2 s while this script runs
+    nvidia-smi --format=csv -l 2 --query-gpu=timestamp,clocks.sm,clocks.max.sm,clocks.mem,power.draw,\
+temperature.gpu,utilization.gpu,clocks_throttle_reasons.active >> "$OUT/gpu_clocks.csv" 2>&1 &
     # and the host CPUs' mean clock (the step waits on the thread that launches its kernels)
     while sleep 2; do echo "$(date -u +%T) $(awk '/^cpu MHz/ {s += $4; n++} END {if (n) printf "%.0f", s / n}' \
       /proc/cpuinfo)"; done >> "$OUT/cpu_mhz.txt" 2>&1 &
@@ -129,7 +129,10 @@ PY
   bench-eval)   # one bench/eval_throughput.py run per XLA_FLAGS variant (see the header)
     IFS=';' read -ra variants <<< "${EVAL_FLAG_VARIANTS:-default}"
     for v in "${variants[@]}"; do
-      case "$v" in default) f="" ;; cb) f="$CB_FLAGS" ;; cb-unroll) f="$CB_UNROLL_FLAGS" ;; noautotune) f="$NOAUTOTUNE_FLAGS" ;; *) f="$v" ;; esac
+      case "$v" in
+        default) f="" ;; cb) f="$CB_FLAGS" ;; cb-unroll) f="$CB_UNROLL_FLAGS" ;; noautotune) f="$NOAUTOTUNE_FLAGS" ;;
+        *) f="$v" ;;
+      esac
       echo "== XLA_FLAGS='$f'" | tee -a "$OUT/eval_throughput${BENCH_TAG:-}.txt"
       XLA_FLAGS="$f" timeout "${BENCH_TIMEOUT:-300}" "${pin[@]}" python3 bench/eval_throughput.py "$@" 2>&1 | grep -v warp \
         | tee -a "$OUT/eval_throughput${BENCH_TAG:-}.txt"

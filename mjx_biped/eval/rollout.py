@@ -24,8 +24,8 @@ would idle to the end of the slowest trial. So between segments, once the runnin
 size. Every size's segment and gather start compiling at once, on background threads (XLA compiles without
 holding the GIL), beside the first size's. On an H100 a noisy control step costs 31-34 ms at 5 935 slots and
 15-17 ms at 576: the Table-1 grid took 45.6-50.2 s warm shrinking, 62.1 s at a fixed batch
-(docs/performance.md, 2026-12-16). A
-gather moves whole environments, so it changes no result beyond the batch-size round-off noted below.
+(docs/performance.md, 2026-12-16). A gather moves whole environments, so it changes no result beyond the
+batch-size round-off noted below.
 
 Recorded per step (after the step): ``x_m``, ``terminated`` (env metrics), ``speed_cmd_mps``, ``phase``
 (env info), ``qpos`` (MJX state); index 0 of every trace is the state after the reset. The environment keeps
