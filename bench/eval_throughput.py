@@ -5,9 +5,9 @@
     python bench/eval_throughput.py --checkpoint RUN_DIR    # a trained policy (early stop then applies)
     python bench/eval_throughput.py --quick                 # CPU-sized grid
 
-A pool is one batched rollout: a demo, or on a GPU (``--merge-table auto`` = ``terrain``) the velocity and
-rotation demos together and the noisy demo alone (``on``: all three together on the noisy planes;
-``mjx_biped.eval.suite``); ``--shrink on`` shrinks a pool as its trials finish. The whole grid runs twice in
+A pool is one batched rollout: a demo, or on a GPU (``--merge-table auto`` = ``on``) the three Table-1 demos
+together on the noisy planes (``terrain``: velocity + rotation together, noisy alone; ``mjx_biped.eval.suite``);
+``--shrink`` (auto = on on a GPU) shrinks a pool as its trials finish. The whole grid runs twice in
 one process: the first run includes compilation ("cold"), the second is timed ("warm"). With an untrained
 policy every trial falls within a second, so early stopping (a fallen trial frees its slot) is switched off by
 default for untrained policies (--early-stop auto) and the whole horizon of every trial is simulated: the
