@@ -66,17 +66,13 @@ def bench(num_envs: int, steps: int, terrain: str, torso_actuation: str,
         return jax.lax.scan(body, state, actions)[1]
 
     if policy is not None:
-        apply = policy.apply_fn()
+        from mjx_biped.eval.rollout import policy_scan
 
         @jax.jit
         def env_rollout(state, actions, params=policy.params, norm=policy.normalizer):
-            def body(c, _):
-                s, carry, first = c
-                carry, a = apply(norm, params, carry, s.obs, first)
-                s = jax.vmap(env.step)(s, a)
-                return (s, carry, jnp.zeros_like(first)), s.reward
-            c0 = (state, policy.nets.initial_carry(num_envs), jnp.ones((num_envs,), jnp.float32))
-            return jax.lax.scan(body, c0, None, length=actions.shape[0])[1]
+            run = policy_scan(env, policy, actions.shape[0], lambda s: s.reward)
+            return run(params, norm, state, policy.nets.initial_carry(num_envs),
+                       jnp.ones((num_envs,), jnp.float32))[1]
 
     m = env.mx
     n_sub = env.config.n_substeps

@@ -56,24 +56,16 @@ def main() -> None:
     cfg = suite.EvalConfig().resolved()
     env = BipedEnv(suite.env_config_for(pol, "noisy", (noisy,), solver=cfg.solver_options()))
     B = a.num_envs
-    apply = pol.apply_fn()
 
     def make(steps, recfn):
-        @jax.jit
-        def seg(params, norm, state, carry, first):
-            def body(c, _):
-                s, carry, f = c
-                carry, act = apply(norm, params, carry, s.obs, f)
-                s = jax.vmap(env.step)(s, act)
-                return (s, carry, jnp.zeros_like(f)), recfn(s)
-            return jax.lax.scan(body, (state, carry, first), None, length=steps)
-        return seg
+        return jax.jit(rollout_lib.policy_scan(env, pol, steps, recfn))
 
     keys = jax.random.split(jax.random.PRNGKey(0), B)
     rand = jax.jit(jax.vmap(env.reset))(keys)
     rp = noisy.reset_params(env.config.command_knots)
     idx = np.arange(B) % noisy.size
-    demo = rollout_lib.Rollout(env, pol)._reset(keys, *(jnp.asarray(rp[k][idx]) for k in rollout_lib.RESET_KEYS))
+    ro = rollout_lib.Rollout(env, pol)
+    demo = ro._reset(keys, *(jnp.asarray(rp[k][idx]) for k in rollout_lib.RESET_KEYS))
     carry = pol.nets.initial_carry(B)
     first = jnp.ones((B,), jnp.float32)
     args = (pol.params, pol.normalizer)
@@ -87,7 +79,6 @@ def main() -> None:
             ("C", "100 steps, rollout.record, the noisy demo's trials", 100, lambda: long_(*args, demo, carry, first)),
             ("D", f"30 steps, reward only, {a.later_steps} steps after A's reset", 30,
              lambda: short(*args, later, carry, first))]
-    ro = rollout_lib.Rollout(env, pol)
     rows.append(("E", "Rollout._run_segment (100 steps), the noisy demo's trials", ro.segment_steps,
                  lambda: ro._run_segment(pol, demo, carry, first)))
     for name, what, steps, fn in rows:

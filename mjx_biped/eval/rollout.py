@@ -70,8 +70,7 @@ class Rollout:
         self.env = env
         self.segment_steps = int(segment_steps)
         self.arch_key = policy.arch_key
-        apply = policy.apply_fn()
-        step = jax.vmap(env.step)
+        scan = policy_scan(env, policy, self.segment_steps, record)
 
         def reset(keys, speed_profile, ramp, terrain_id, amplitude):
             return jax.vmap(lambda k, s, r, t, a: env.reset(k, speed_profile_mps=s, ramp_rad=r, terrain_id=t,
@@ -79,13 +78,7 @@ class Rollout:
                 keys, speed_profile, ramp, terrain_id, amplitude)
 
         def segment(params, norm, state, carry, first):
-            def body(c, _):
-                state, carry, reset_flag = c
-                carry, action = apply(norm, params, carry, state.obs, reset_flag)
-                state = step(state, action)
-                rec = record(state)
-                return (state, carry, jnp.zeros_like(reset_flag)), rec
-            (state, carry, _), recs = jax.lax.scan(body, (state, carry, first), None, length=self.segment_steps)
+            (state, carry, _), recs = scan(params, norm, state, carry, first)
             return state, carry, recs
 
         def select(mask, new, old):
@@ -318,6 +311,24 @@ def shrink_ladder(batch: int, min_batch: int = SHRINK_MIN_BATCH, factor: float =
         if nxt < min_batch or nxt >= sizes[-1]:
             return tuple(sizes)
         sizes.append(nxt)
+
+
+def policy_scan(env, policy, steps: int, recfn):
+    """``run(params, normalizer, state[B], carry, first[B]) -> ((state, carry, first), recfn(state)[steps])``:
+    ``steps`` control steps in one ``lax.scan``, the policy acting on each step's observation and
+    ``vmap(env.step)`` applying it; ``first`` (1.0 = a trial starts here) resets the policy's recurrent carry
+    at the first step only. Not jitted (callers jit it, or scan it inside their own jitted function)."""
+    apply = policy.apply_fn()
+    step = jax.vmap(env.step)
+
+    def run(params, norm, state, carry, first):
+        def body(c, _):
+            state, carry, reset_flag = c
+            carry, action = apply(norm, params, carry, state.obs, reset_flag)
+            state = step(state, action)
+            return (state, carry, jnp.zeros_like(reset_flag)), recfn(state)
+        return jax.lax.scan(body, (state, carry, first), None, length=steps)
+    return run
 
 
 def record(state) -> dict:
