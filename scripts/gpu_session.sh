@@ -7,6 +7,11 @@
 #                                                         # $OUT/train_$TAG.tgz (TAG defaults to CONFIG)
 #   bash scripts/gpu_session.sh bench-train [CONFIG]      # bench/train_throughput.py (15 M steps, env rate beside)
 #   bash scripts/gpu_session.sh best                      # the TAG of this call's runs whose walk test did best
+#   bash scripts/gpu_session.sh sweep CONFIG 'TAG ARGS' ...  # one `train` run per quoted spec (TAG, then its
+#                                                         # train.py flags), each bounded by SWEEP_TIMEOUT
+#                                                         # (s, default 170), then `pack`
+#   bash scripts/gpu_session.sh pack [NAME]               # every file of $OUT into $OUT/NAME.tgz (default all):
+#                                                         # one file back, whatever the number of runs
 #   bash scripts/gpu_session.sh eval CKPT...              # the full evaluation grid of exported checkpoints
 #   bash scripts/gpu_session.sh bench-eval [ARGS...]      # bench/eval_throughput.py ARGS once per XLA_FLAGS
 #                                                         # variant in $EVAL_FLAG_VARIANTS, separated by ";":
@@ -104,6 +109,20 @@ case "$mode" in
     tar czf "$OUT/train_$tag.tgz" -C "$OUT" "$tag" "run_$tag" "walk_$tag" && \
       rm -rf "${OUT:?}/$tag" "${OUT:?}/run_$tag" "${OUT:?}/walk_$tag"
     ;;
+  sweep)   # runs of one configuration that differ in their flags, one after the other, then one archive
+    config=${1:?sweep needs CONFIG}; shift
+    for spec in "$@"; do
+      read -r tag args <<< "$spec"
+      # shellcheck disable=SC2086  # the spec's flags are split on purpose
+      TAG=$tag WALK=${WALK:-0} TRAIN_TIMEOUT=${SWEEP_TIMEOUT:-170} bash "$0" train "$config" $args
+    done
+    bash "$0" pack "${PACK:-sweep_$config}"
+    ;;
+  pack)
+    name=${1:-all}
+    ( cd "$OUT" && ls -A | grep -vx "$name.tgz" > /tmp/pack_list && tar czf "/tmp/$name.tgz" -T /tmp/pack_list \
+      && xargs -a /tmp/pack_list rm -rf && mv "/tmp/$name.tgz" "$OUT/" ) && ls -la "$OUT"
+    ;;
   bench-train)
     timeout "${BENCH_TIMEOUT:-300}" python3 bench/train_throughput.py --config "${1:-config1}" --json "$OUT/train_throughput${BENCH_TAG:-}.json" ${BENCH_ARGS:-} 2>&1 \
       | grep -v warp | tee "$OUT/train_throughput${BENCH_TAG:-}.txt"
@@ -167,5 +186,5 @@ PY
     awk '$1 == "noisy/planes" && $2 == "while" && $5 ~ /^[0-9]+$/ {print $5, $NF, $3, $4}' "$OUT/step_cost.txt" \
       | sort -k1,1nr -k2,2n | head -1 | awk '{print "--cholesky " $3 " --linesearch " $4}'
     ;;
-  *) echo "usage: $0 bench-env | train [CONFIG [ARGS]] | best | bench-train [CONFIG] | eval CKPT... | bench-eval [ARGS] | best-flags | bench-step | best-step" >&2; exit 2 ;;
+  *) echo "usage: $0 bench-env | train [CONFIG [ARGS]] | sweep CONFIG SPEC... | pack [NAME] | best | bench-train [CONFIG] | eval CKPT... | bench-eval [ARGS] | best-flags | bench-step | best-step" >&2; exit 2 ;;
 esac

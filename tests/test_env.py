@@ -221,6 +221,12 @@ def test_rsi_start_and_per_env_ramps(plane):
     want = np.stack([-np.sin(ramps), np.zeros(N), np.cos(ramps)], -1)
     np.testing.assert_allclose(normals, np.broadcast_to(want[:, None], normals.shape), atol=1e-5)
     assert np.all(np.asarray(s.info["step"]) == 3)
+    # the evaluation's reference (env.reference_angles, the imitation metrics' target) is the one the imitation
+    # reward compares the joints with: its knee term, recomputed from it, equals the step's reward term
+    ref = env.reference_angles(1.2, np.asarray(s.info["phase"]))                 # [N, 6]
+    q = np.asarray(s.pipeline_state.qpos[:, 3:9])
+    knee = 0.75 * np.exp(-5.0 * np.hypot(ref[:, 1] - q[:, 1], ref[:, 4] - q[:, 4]))
+    np.testing.assert_allclose(np.asarray(s.metrics["reward/imitation_knee_pos"]), knee, rtol=1e-4, atol=1e-6)
     # the phase advances by ctrl_dt / period each step
     period = float(reference.period_s(GEN, 1.2, jnp.array([0.94, 0.94])))
     np.testing.assert_allclose(np.asarray(s.info["phase"]), np.mod(phases + 3 * 0.01 / period, 1), atol=1e-5)

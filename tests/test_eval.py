@@ -204,7 +204,7 @@ def test_batch_sizes_share_compilations_without_padding_tiny_demos_to_thousands(
     from mjx_biped.eval.suite import batch_sizes
     full = batch_sizes(D.make_demos())
     assert full["noisy"] == 4800 and full["rotation"] == 930
-    assert full["videos_noisy"] == 1 and full["tracking"] == full["joints"] == full["videos_plane"] == 5
+    assert full["videos_noisy"] == 1 and full["tracking"] == full["joints"] == full["videos_plane"] == 15
     assert full["velocity"] == 205 and full["walk"] == 104      # own sizes: not padded to the largest small one
     quick = batch_sizes(D.make_demos(quick=True))             # CPU-sized: one batch per environment
     assert len({quick[n] for n in ("velocity", "rotation", "tracking", "joints", "videos_plane")}) == 1
@@ -339,6 +339,10 @@ def test_tiny_grid_every_cell_evaluated(evaluated):
     out = evaluated["root"] / "report"
     assert res["walk"]["arrays"]["trial_success"].shape == by["walk"].shape
     assert not res["walk"]["scalars"]["walk_pass"]            # 1.5 s (shortened) cannot cover 10 m
+    assert res["walk"]["scalars"]["walk_imitation_applies"] is True      # config1: full imitation reward
+    j = res["joints"]
+    assert j["arrays"]["q_mean_rad"].shape == (3, M.N_PHASE_BINS, 7) and list(j["arrays"]["speed_mps"]) == [0.6, 1.2, 1.8]
+    assert {f"ref_knee_rmse_deg_{v}mps" for v in (0.6, 1.2, 1.8)} <= set(j["scalars"])
     md, _ = R.write_table1({"tiny": res}, out)
     assert "| tiny | 0.000 |" in md.read_text()
     figs = R.write_figures({"tiny": res}, out / "figures")

@@ -179,6 +179,13 @@ class BipedEnv(Env):
         """The generator's cycle for ``speed_mps``: (re, im, period_s); one network evaluation."""
         return ref_lib.coefficients(self.generator, speed_mps, self._legs)
 
+    def reference_angles(self, speed_mps, phase):
+        """The reference's six leg angles (rad, gait order) at a constant ``speed_mps`` and ``phase`` (cycles,
+        any shape ``[...]``) -> ``[..., 6]``: what the imitation reward compares the joints with."""
+        re, im, _ = self._coefficients(jnp.float32(speed_mps))
+        q, _ = fourier.evaluate(re, im, jnp.asarray(phase, jnp.float32))
+        return np.asarray(q)
+
     def _reference(self, coeffs, phase):
         """(q_ref_t, q_ref_{t+1}, q_ref_{t+10}, qdot_ref_t) at ``phase`` (cycles) from ``_coefficients``."""
         re, im, period = coeffs

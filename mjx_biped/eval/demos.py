@@ -15,11 +15,14 @@ Grids (``full`` = the Table-1 evaluation; ``quick`` = a CPU smoke grid of the sa
             1..19) x speed 0.2..2.0 m/s (10, authors) x 3 trials, until 10 m or 20 s.
   tracking  one episode (x trials, 1 by default): command 0.4 m/s for 2 s, up to 2.0 m/s at 0.2 m/s^2, 2 s at
             2.0, back down to 0.4 m/s (20 s, knots every 1 s, linear in between).
-  joints    flat, 1.2 m/s, 5 trials, 8 s: joint angles against the gait phase after a 2 s warm-up.
+  joints    flat, 0.6 / 1.2 / 1.8 m/s x 5 trials, 8 s: joint angles against the reference's gait phase after a
+            2 s warm-up, and the imitation metrics (``mjx_biped.eval.imitation``).
   videos    one walk per terrain kind at 1.0 m/s (flat, ramp +5 deg, NP0 gamma 0.5 m amplitude 5 cm), 10 s.
   walk      the shipped policy's acceptance test (not a paper demo): flat, commanded 0.4..1.6 m/s (13) x 8 trials,
             until 10 m or 40 s. Passes when >= 90 % of trials reach 10 m without falling and the mean over those
-            trials of |v - v*| is <= 0.15 m/s (v: mean speed from the 1 s warm-up to the 10 m mark).
+            trials of |v - v*| is <= 0.15 m/s (v: mean speed from the 1 s warm-up to the 10 m mark), and, for
+            configurations trained with the full imitation reward, the joints demo meets the imitation
+            criterion at 1.2 m/s (``walk_verdict``; asking for the walk test runs the joints demo too).
 
 Trials differ only by their reset: the environment draws the reference start phase per trial from the
 policy's training config (RSI: uniform over the configured window; without RSI every trial starts at phase 0
@@ -34,6 +37,7 @@ from typing import Callable
 import numpy as np
 
 from mjx_biped import terrain as terrain_lib
+from mjx_biped.eval import imitation
 from mjx_biped.eval import metrics as M
 
 TERRAINS = ("plane", "noisy")
@@ -132,8 +136,11 @@ class Demo:
         return np.arange(self.size) // n_trials, self.size // n_trials
 
     # ---------------------------------------------------------------- results
-    def summarise(self, traces: dict, dt_s: float) -> dict:
-        return SUMMARISERS[self.name](self, traces, dt_s)
+    def summarise(self, traces: dict, dt_s: float, env=None) -> dict:
+        """Results of the demo's traces; ``env`` (the ``BipedEnv`` the traces came from) is needed by the
+        joints demo only."""
+        fn = SUMMARISERS[self.name]
+        return fn(self, traces, dt_s, env=env) if self.name == "joints" else fn(self, traces, dt_s)
 
 
 # -------------------------------------------------------------------------------------------- summaries
@@ -197,29 +204,14 @@ def _tracking(demo: Demo, tr, dt):
                        "speed_actual_mps": v, "fall_step": M.fall_step(tr["terminated"])}}
 
 
-N_PHASE_BINS = 50
-
-
-def _joints(demo: Demo, tr, dt):
-    """Joint angles (rad, JOINT_NAMES order) binned by reference phase over the steps after the warm-up and
-    before any fall: per-bin mean and SD over all cycles of all trials."""
-    w = int(round(demo.warmup_s / dt))
-    q = tr["qpos"][:, :, 2:9]                                              # [N, T+1, 7]
-    phase = tr["phase"]
-    T = q.shape[1] - 1
-    t = np.arange(T + 1)[None, :]
-    ok = (t >= w) & (t < M.fall_step(tr["terminated"])[:, None])
-    b = np.minimum((phase * N_PHASE_BINS).astype(int), N_PHASE_BINS - 1)
-    qs, bs = q[ok], b[ok]
-    mean = np.full((N_PHASE_BINS, 7), np.nan)
-    sd = np.full((N_PHASE_BINS, 7), np.nan)
-    for k in range(N_PHASE_BINS):
-        sel = qs[bs == k]
-        if len(sel):
-            mean[k], sd[k] = sel.mean(axis=0), sel.std(axis=0)
-    return {"scalars": {"joints_steps_used": int(ok.sum())},
-            "arrays": {"phase": (np.arange(N_PHASE_BINS) + 0.5) / N_PHASE_BINS, "q_mean_rad": mean,
-                       "q_sd_rad": sd, "speed_mps": demo.axis("speed_mps")}}
+def _joints(demo: Demo, tr, dt, env=None):
+    """Joint angles binned by reference phase, and the imitation metrics per commanded speed
+    (``mjx_biped.eval.imitation``); ``env`` gives the reference the policy was trained to follow."""
+    if env is None:
+        raise ValueError("the joints demo needs its environment (the generator's reference) to be summarised")
+    return imitation.summarise(tr["qpos"][:, :, 2:9], tr["phase"], tr["terminated"],
+                               demo.cell_values()["speed_mps"], int(round(demo.warmup_s / dt)),
+                               env.reference_angles)
 
 
 WALK_GOAL_M = M.GOAL_M             # acceptance test: 10 m ...
@@ -243,12 +235,26 @@ def _walk(demo: Demo, tr, dt):
     success = float(ok.mean())
     passed = bool(success >= WALK_MIN_SUCCESS and mean_err <= WALK_MAX_SPEED_ERROR_MPS)
     return {"scalars": {"walk_success": success, "walk_mean_abs_speed_error_mps": mean_err,
-                        "walk_pass": passed, "walk_min_success": WALK_MIN_SUCCESS,
+                        "walk_task_pass": passed, "walk_pass": passed, "walk_min_success": WALK_MIN_SUCCESS,
                         "walk_max_speed_error_mps": WALK_MAX_SPEED_ERROR_MPS},
             "arrays": {"speed_cmd_mps": demo.axis("speed_mps"), "speed_realised_mps": mean,
                        "success_vs_speed": ok.reshape(demo.shape).mean(axis=-1),
                        "trial_speed_mps": v.reshape(demo.shape), "trial_success": ok.reshape(demo.shape),
                        "n_reached": count}}
+
+
+def walk_verdict(walk_scalars: dict, joints_scalars: dict | None, env_overrides: dict) -> dict:
+    """The walk test's verdict: ``walk_task_pass`` (distance and speed, ``_walk``), the imitation criterion
+    where it applies (``imitation.criterion_applies`` on the policy's training ``env_overrides``) and
+    ``walk_pass`` = both. Without joints results the criterion, where it applies, fails."""
+    task = bool(walk_scalars.get("walk_task_pass", walk_scalars["walk_pass"]))
+    applies = imitation.criterion_applies(env_overrides)
+    v = imitation.verdict(joints_scalars or {})
+    out = {"walk_task_pass": task, "walk_imitation_applies": applies, "walk_imitation_pass": v["imitation_pass"],
+           "walk_imitation_failed": ",".join(v["imitation_failed"]),
+           **{f"walk_imitation_{k}": x for k, x in imitation.headline(joints_scalars or {}).items()}}
+    out["walk_pass"] = bool(task and (v["imitation_pass"] or not applies))
+    return out
 
 
 def _videos(demo: Demo, tr, dt):
@@ -275,6 +281,9 @@ def make_demos(names=DEMOS, quick: bool = False, trials: int | None = None) -> l
         raise ValueError(f"unknown demo(s) {bad}; known: {', '.join(DEMOS)}")
     if trials is not None and (int(trials) != trials or trials < 1):
         raise ValueError(f"trials={trials} must be an integer >= 1")
+    names = tuple(names)
+    if "walk" in names and "joints" not in names:       # the walk test's imitation criterion
+        names += ("joints",)
     out = []
     tr = lambda default: _trials(trials if trials is not None else default)
     for name in names:
@@ -304,9 +313,10 @@ def make_demos(names=DEMOS, quick: bool = False, trials: int | None = None) -> l
                             warmup_s=2.0, profile_mps=tuple(prof.tolist()),
                             description="one episode, command ramps 0.4 -> 2.0 -> 0.4 m/s"))
         elif name == "joints":
-            out.append(Demo("joints", "plane", (("speed_mps", np.array([1.2])), tr(2 if quick else 5)),
+            out.append(Demo("joints", "plane", (("speed_mps", np.array(imitation.SPEEDS_MPS)),
+                                                tr(1 if quick else 5)),
                             duration_s=4.0 if quick else 8.0, warmup_s=2.0, keep=("qpos", "phase"),
-                            description="joint angles vs gait phase at 1.2 m/s, flat"))
+                            description="joint angles vs the reference's gait phase at 0.6, 1.2, 1.8 m/s, flat"))
         elif name == "videos":
             d = 4.0 if quick else 10.0
             out.append(Demo("videos_plane", "plane", (("ramp_deg", np.array([0.0, 5.0])),

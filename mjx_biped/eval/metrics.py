@@ -33,12 +33,24 @@ Definitions (FACTS.md "Evaluation (authors' code)" where it gives one; our choic
 * **Goal success** of a trial (noisy planes): the distance travelled reaches ``goal_m`` (10 m) at a step
   strictly before any fall and within the time limit (20 s). Timing out without falling is a failure. The
   Table-1 value is the mean over all trials.
+* **Imitation** (joints demo, flat ground, constant command): joint angles are binned by the reference phase
+  (``N_PHASE_BINS`` bins over the cycle, 0 = right foot strike of the reference) over the steps after the
+  warm-up and before any fall; the *imitation RMSE* of a joint is the RMSE over the bins of the binned mean of
+  (angle - target at that step's phase), the target being the generator's reference or the gait data (so each
+  bin compares the mean angle with the mean target over the same steps: no bias from where the steps fall in
+  a bin), in degrees; hip, knee and ankle values are the mean of the right and left legs' RMSEs. Because the bins follow the reference's phase, a
+  gait that lags the reference by a fraction of a cycle shows as an error. The *step RMSE* compares every step's
+  angle with the reference at that step's phase (the binned mean's error plus the cycle-to-cycle spread).
+  *Torso pitch*: mean of |pitch|, the signed mean and the peak |pitch| over the same steps (deg; + = leaning
+  back).
 * **Tracking** (velocity tracking): the actual speed at step t is the centred moving average of the
   displacement over ``window_s`` (1 s, about one stride): ``(x[t + h] - x[t - h]) / (2 h dt)``; errors are
   taken over the steps after the warm-up, before any fall, where the window fits.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -49,6 +61,8 @@ VELOCITY_WARMUP_S = 1.0       # our choice (the authors average from t = 0)
 TRACKING_WINDOW_S = 1.0       # our choice: about one stride
 SPEED_BAND = 0.10             # the +-10 % band of the velocity figure (paper)
 CELL_RULE_FRACTION = 2.0 / 3.0  # authors' rotation cell rule: at most 1 of 3 trials may fail
+N_PHASE_BINS = 50             # imitation: bins over the reference's gait cycle
+LEG_JOINT_KINDS = ("hip", "knee", "ankle")   # the gait order's right leg is 0..2, the left 3..5
 
 
 # ------------------------------------------------------------------------------------------ validation
@@ -229,3 +243,76 @@ def tracking_errors(x_m, terminated, commanded_mps, dt_s, window_steps, warmup_s
         return {"rmse_mps": np.sqrt(np.nanmean(err ** 2, axis=1)), "mean_error_mps": np.nanmean(err, axis=1),
                 "max_abs_error_mps": np.nanmax(np.abs(err), axis=1), "n_steps_compared": ok.sum(axis=1),
                 "fell": fall_step(term) <= T}
+
+
+# ------------------------------------------------------------------------------------------ imitation
+def analysed_steps(terminated, warmup_steps, end_steps=None) -> np.ndarray:
+    """The steps an imitation metric uses: after the warm-up, before the fall (and before ``end_steps`` [N]
+    when given, e.g. the goal step). ``[N, T + 1]`` bool."""
+    (term,) = _traces(terminated, names=["terminated"])
+    T = term.shape[1] - 1
+    t = np.arange(T + 1)[None, :]
+    ok = (t >= int(warmup_steps)) & (t < fall_step(term)[:, None])
+    if end_steps is not None:
+        ok &= t < np.asarray(end_steps)[:, None]
+    return ok
+
+
+def phase_bin(phase, n_bins=N_PHASE_BINS) -> np.ndarray:
+    """Bin index ``0..n_bins-1`` of phases (cycles, wrapped to [0, 1))."""
+    return np.minimum((np.mod(np.asarray(phase, float), 1.0) * n_bins).astype(np.int64), n_bins - 1)
+
+
+def bin_centres(n_bins=N_PHASE_BINS) -> np.ndarray:
+    return (np.arange(n_bins) + 0.5) / n_bins
+
+
+def phase_binned(values, phase, valid, n_bins=N_PHASE_BINS) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean, SD ``[n_bins, J]`` and count ``[n_bins]`` of ``values [N, T + 1, J]`` over the ``valid [N, T + 1]``
+    steps, binned by ``phase [N, T + 1]``; NaN in bins without a step."""
+    v = np.asarray(values, float)
+    ph, ok = np.asarray(phase, float), np.asarray(valid, bool)
+    if v.ndim != 3 or v.shape[:2] != ph.shape or ph.shape != ok.shape:
+        raise ValueError(f"values {v.shape} must be [N, T + 1, J] over phase and valid of shape [N, T + 1]; "
+                         f"got phase {ph.shape}, valid {ok.shape}")
+    b = phase_bin(ph[ok], n_bins)
+    x = v[ok]
+    count = np.bincount(b, minlength=n_bins).astype(float)
+    s1 = np.stack([np.bincount(b, weights=x[:, j], minlength=n_bins) for j in range(v.shape[2])], axis=1)
+    s2 = np.stack([np.bincount(b, weights=x[:, j] ** 2, minlength=n_bins) for j in range(v.shape[2])], axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.where(count[:, None] > 0, s1 / np.maximum(count, 1)[:, None], np.nan)
+        var = np.where(count[:, None] > 0, s2 / np.maximum(count, 1)[:, None] - mean ** 2, np.nan)
+    return mean, np.sqrt(np.maximum(var, 0.0)), count
+
+
+def rmse_deg(actual_rad, target_rad, axis=0) -> np.ndarray:
+    """RMSE in degrees along ``axis`` over the entries where both are finite (NaN if none)."""
+    a, t = np.asarray(actual_rad, float), np.asarray(target_rad, float)
+    if a.shape != t.shape:
+        raise ValueError(f"actual {a.shape} and target {t.shape} angles differ in shape")
+    e = np.where(np.isfinite(a) & np.isfinite(t), a - t, np.nan)
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return np.degrees(np.sqrt(np.nanmean(e ** 2, axis=axis)))
+
+
+def leg_kinds(per_joint_deg) -> dict[str, float]:
+    """Six per-joint values (gait order: right hip, knee, ankle, left hip, knee, ankle) -> {hip, knee, ankle}:
+    the mean of the two legs."""
+    v = np.asarray(per_joint_deg, float)
+    if v.shape != (6,):
+        raise ValueError(f"expected 6 leg-joint values in gait order, got shape {v.shape}")
+    return {k: float((v[i] + v[3 + i]) / 2.0) for i, k in enumerate(LEG_JOINT_KINDS)}
+
+
+def torso_pitch_deg(pitch_rad, valid) -> dict[str, float]:
+    """Mean |pitch|, signed mean and peak |pitch| (deg) over the ``valid`` steps of ``pitch_rad [N, T + 1]``."""
+    p, ok = np.asarray(pitch_rad, float), np.asarray(valid, bool)
+    if p.shape != ok.shape:
+        raise ValueError(f"pitch {p.shape} and valid {ok.shape} differ in shape")
+    if not ok.any():
+        return {"mean_abs": math.nan, "mean": math.nan, "peak_abs": math.nan}
+    d = np.degrees(p[ok])
+    return {"mean_abs": float(np.mean(np.abs(d))), "mean": float(np.mean(d)), "peak_abs": float(np.max(np.abs(d)))}

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mjx_biped.eval import imitation
 from mjx_biped.eval import metrics as M
 
 COLUMNS = (  # (key, header, source demo, scalar name)
@@ -33,6 +34,17 @@ COLUMNS = (  # (key, header, source demo, scalar name)
     ("range_np0", "Range (NP0) m", "noisy", "range_NP0"),
     ("range_np1", "Range (NP1) m", "noisy", "range_NP1"),
 )
+
+# Imitation beside the paper's six (the paper gives no such numbers): the joints demo at 1.2 m/s, RMSE of the
+# phase-binned mean gait against the generator's reference (mean of both legs), and the mean |torso pitch|.
+_H = imitation.speed_key(imitation.HEADLINE_SPEED_MPS)
+IMITATION_COLUMNS = (
+    ("imitation_hip_deg", f"Hip RMSE vs ref (deg, {_H})", "joints", f"ref_hip_rmse_deg_{_H}"),
+    ("imitation_knee_deg", f"Knee RMSE vs ref (deg, {_H})", "joints", f"ref_knee_rmse_deg_{_H}"),
+    ("imitation_ankle_deg", f"Ankle RMSE vs ref (deg, {_H})", "joints", f"ref_ankle_rmse_deg_{_H}"),
+    ("torso_pitch_deg", f"Mean abs torso pitch (deg, {_H})", "joints", f"torso_pitch_mean_abs_deg_{_H}"),
+)
+ALL_COLUMNS = COLUMNS + IMITATION_COLUMNS
 
 # The paper's Table 1, as published (paper.tex, tab:full_performance_comparison). Never mixed with ours.
 PAPER_TABLE1 = {
@@ -55,7 +67,7 @@ LOWER_IS_BETTER = {"velocity_mse"}
 def row_values(results: dict) -> dict:
     """Table-1 values of one policy's results (NaN where the demo was not run)."""
     out = {}
-    for key, _, demo, scalar in COLUMNS:
+    for key, _, demo, scalar in ALL_COLUMNS:
         out[key] = float(results[demo]["scalars"].get(scalar, math.nan)) if demo in results else math.nan
     return out
 
@@ -75,7 +87,7 @@ def table_rows(all_results: dict) -> list[dict]:
         if len(members) < 2:
             continue
         agg = {}
-        for key, *_ in COLUMNS:
+        for key, *_ in ALL_COLUMNS:
             v = np.array([m[1][key] for m in members], float)
             agg[key] = float(np.nanmean(v)) if np.isfinite(v).any() else math.nan
             agg[key + "_sd"] = float(np.nanstd(v, ddof=1)) if np.isfinite(v).sum() > 1 else math.nan
@@ -84,8 +96,8 @@ def table_rows(all_results: dict) -> list[dict]:
                      **agg})
     for name, vals in PAPER_TABLE1.items():
         rows.append({"row": f"paper: {name}", "kind": "paper (published)", "configuration": name,
-                     "paper_row": name, "n": "",
-                     **{c[0]: v for c, v in zip(COLUMNS, vals)}, **{c[0] + "_sd": math.nan for c in COLUMNS}})
+                     "paper_row": name, "n": "", **{c[0]: math.nan for c in ALL_COLUMNS},
+                     **{c[0]: v for c, v in zip(COLUMNS, vals)}, **{c[0] + "_sd": math.nan for c in ALL_COLUMNS}})
     return rows
 
 
@@ -107,7 +119,7 @@ def compare_to_paper(row: dict) -> dict:
 def _fmt(v, sd=math.nan, key=""):
     if v == "" or v is None or (isinstance(v, float) and not math.isfinite(v)):
         return ""
-    digits = 6 if key == "velocity_mse" else 3
+    digits = 6 if key == "velocity_mse" else (1 if key.endswith("_deg") else 3)
     s = f"{v:.{digits}f}"
     return s + (f" +- {sd:.{digits}f}" if isinstance(sd, float) and math.isfinite(sd) else "")
 
@@ -117,8 +129,8 @@ def write_table1(all_results: dict, out_dir) -> tuple[Path, Path]:
     out_dir.mkdir(parents=True, exist_ok=True)
     rows = table_rows(all_results)
     csv_path = out_dir / "table1.csv"
-    fields = ["row", "kind", "configuration", "paper_row", "n"] + [c[0] for c in COLUMNS] + \
-        [c[0] + "_sd" for c in COLUMNS] + [c[0] + "_vs_paper" for c in COLUMNS]
+    fields = ["row", "kind", "configuration", "paper_row", "n"] + [c[0] for c in ALL_COLUMNS] + \
+        [c[0] + "_sd" for c in ALL_COLUMNS] + [c[0] + "_vs_paper" for c in COLUMNS]
     with open(csv_path, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=fields)
         w.writeheader()
@@ -126,8 +138,8 @@ def write_table1(all_results: dict, out_dir) -> tuple[Path, Path]:
             cmp = compare_to_paper(r) if r["kind"] != "paper (published)" else {}
             w.writerow({**{k: r.get(k, "") for k in fields if not k.endswith("_vs_paper")},
                         **{c[0] + "_vs_paper": cmp.get(c[0], "") for c in COLUMNS}})
-    md = ["| Configuration | " + " | ".join(c[1] for c in COLUMNS) + " |",
-          "|---|" + "---:|" * len(COLUMNS)]
+    md = ["| Configuration | " + " | ".join(c[1] for c in ALL_COLUMNS) + " |",
+          "|---|" + "---:|" * len(ALL_COLUMNS)]
     for r in rows:
         cmp = compare_to_paper(r) if r["kind"] != "paper (published)" else {}
         cells = []
@@ -135,15 +147,44 @@ def write_table1(all_results: dict, out_dir) -> tuple[Path, Path]:
             s = _fmt(r.get(key, math.nan), r.get(key + "_sd", math.nan), key)
             mark = {"better": " (beats paper)", "worse": "", "equal": ""}.get(cmp.get(key, ""), "")
             cells.append(s + mark)
+        for key, *_ in IMITATION_COLUMNS:
+            cells.append(_fmt(r.get(key, math.nan), r.get(key + "_sd", math.nan), key))
         label = r["row"] if r["kind"] != "paper (published)" else f"*{r['row']}*"
         md.append(f"| {label} | " + " | ".join(cells) + " |")
     md += ["", "Rows in *italics* are the paper's published values (paper.tex, Table 1), not measurements of "
                "this project. \"(beats paper)\" marks our values better than the paper's row for the same "
-               "configuration. Metric definitions: `mjx_biped/eval/metrics.py`."]
+               "configuration. The last four columns (not in the paper) measure imitation: the joints demo at "
+               f"{imitation.HEADLINE_SPEED_MPS:g} m/s on flat ground, RMSE of the phase-binned mean gait against "
+               "the generator's reference (mean of both legs) and the mean |torso pitch|; the other speeds and "
+               "the RMSE against the gait data are in each policy's results.json. Metric definitions: "
+               "`mjx_biped/eval/metrics.py`, `mjx_biped/eval/imitation.py`."]
+    md += imitation_section(all_results)
     md += walk_section(all_results)
     md_path = out_dir / "table1.md"
     md_path.write_text("\n".join(md) + "\n")
     return md_path, csv_path
+
+
+def imitation_section(all_results: dict) -> list[str]:
+    """Markdown lines of the imitation metrics (joints demo) at every speed, for the policies that ran it."""
+    rows = [(label, res["joints"]) for label, res in all_results.items() if "joints" in res]
+    if not rows:
+        return []
+    out = ["", "Imitation (joints demo, flat ground; RMSE in deg of the phase-binned mean gait, mean of both legs; "
+               "step = every step against the reference at its phase; torso pitch + = leaning back):", "",
+           "| Policy | speed (m/s) | hip / knee / ankle vs reference | vs gait data | step RMSE vs reference | "
+           "torso pitch mean abs / mean / peak abs | steps |", "|---|---:|---:|---:|---:|---:|---:|"]
+    for label, res in rows:
+        sc = res["scalars"]
+        for v in res["arrays"]["speed_mps"]:
+            key = imitation.speed_key(v)
+            trio = lambda what: " / ".join(_fmt(sc.get(f"{what}_{k}_rmse_deg_{key}", math.nan), key="_deg")
+                                           for k in M.LEG_JOINT_KINDS)
+            pitch = " / ".join(_fmt(sc.get(f"torso_pitch_{k}_deg_{key}", math.nan), key="_deg")
+                               for k in ("mean_abs", "mean", "peak_abs"))
+            out.append(f"| {label} | {float(v):g} | {trio('ref')} | {trio('data')} | {trio('step')} | {pitch} | "
+                       f"{sc.get(f'imitation_steps_{key}', '')} |")
+    return out
 
 
 def walk_section(all_results: dict) -> list[str]:
@@ -152,12 +193,27 @@ def walk_section(all_results: dict) -> list[str]:
     if not rows:
         return []
     s0 = rows[0][1]
-    out = ["", f"Walk test (flat, 0.4-1.6 m/s, 10 m without falling): pass = success >= "
-               f"{s0['walk_min_success']:.0%} and mean |v - v*| <= {s0['walk_max_speed_error_mps']} m/s.", "",
-           "| Policy | reached 10 m | mean abs(v - v*) (m/s) | pass |", "|---|---:|---:|---|"]
+    lim = imitation.CRITERION
+    out = ["", f"Walk test (flat, 0.4-1.6 m/s, 10 m without falling): task = success >= "
+               f"{s0['walk_min_success']:.0%} and mean |v - v*| <= {s0['walk_max_speed_error_mps']} m/s; "
+               f"imitation (configurations trained with the full imitation reward) = at "
+               f"{imitation.HEADLINE_SPEED_MPS:g} m/s hip / knee / ankle RMSE vs the reference <= {lim['hip']:g} / "
+               f"{lim['knee']:g} / {lim['ankle']:g} deg and mean |torso pitch| <= {lim['torso_pitch_mean_abs']:g} "
+               f"deg; pass = task and, where it applies, imitation.", "",
+           "| Policy | reached 10 m | mean abs(v - v*) (m/s) | task | hip / knee / ankle RMSE (deg) | "
+           "mean abs torso pitch (deg) | imitation | pass |", "|---|---:|---:|---|---:|---:|---|---|"]
     for label, s in rows:
+        task = s.get("walk_task_pass", s["walk_pass"])
+        im = " / ".join(_fmt(s.get(f"walk_imitation_{k}", math.nan), key="_deg") for k in M.LEG_JOINT_KINDS)
+        if "walk_imitation_applies" not in s:
+            verdict = "not measured"
+        elif not s["walk_imitation_applies"]:
+            verdict = ("pass" if s["walk_imitation_pass"] else "over the limits") + " (not required)"
+        else:
+            verdict = "PASS" if s["walk_imitation_pass"] else f"FAIL ({s['walk_imitation_failed']})"
         out.append(f"| {label} | {s['walk_success']:.3f} | {_fmt(s['walk_mean_abs_speed_error_mps'])} | "
-                   f"{'PASS' if s['walk_pass'] else 'FAIL'} |")
+                   f"{'PASS' if task else 'FAIL'} | {im} | {_fmt(s.get('walk_imitation_torso_pitch_mean_abs', math.nan), key='_deg')} "
+                   f"| {verdict} | {'PASS' if s['walk_pass'] else 'FAIL'} |")
     return out
 
 
@@ -309,63 +365,55 @@ def fig_tracking(all_results, path):
     _finish_single(fig, ax, path, "time (s)", "forward speed (m/s)", "Velocity tracking (red lines: falls)")
 
 
-def gait_data_at(speed_mps=1.2, n_cycles=5):
-    """The gait data near ``speed_mps``: mean and SD ``[32, 6]`` over the ``n_cycles`` cycles of the shipped
-    corpus closest in speed, and their speeds; and the generator's reference cycle ``[32, 6]``."""
-    from mjx_biped.gait import cycles, normative
-    from mjx_biped.gait import reference as ref_lib
-    from mjx_biped import model as model_lib
-    corpus = cycles.GaitCorpus.load(normative.CORPUS_PATH)
-    order = np.argsort(np.abs(corpus.speed_mps - speed_mps))[:n_cycles]
-    data = corpus.cycles_rad[order]
-    gen = ref_lib.load_default()
-    ref, _ = ref_lib.cycle(gen, np.float32(speed_mps), np.full(2, model_lib.LEG_LENGTH_M, np.float32))
-    return data.mean(0), data.std(0), corpus.speed_mps[order], np.asarray(ref)
-
-
 def fig_joints(all_results, path):
+    """Joint angles vs the reference's phase: one row per commanded speed of the joints demo, one column per
+    joint; the gait data (mean +- SD of the corpus cycles closest in speed), the generator's reference and each
+    policy (mean +- SD over its trials' cycles, or over seeds), with the imitation RMSEs in the titles."""
     from mjx_biped import model as model_lib
     plt = _plt()
     groups = _groups(all_results, "joints")
     if not groups:
         return
-    speed = float(next(iter(groups.values()))[0]["joints"]["arrays"]["speed_mps"][0])
-    try:
-        d_mean, d_sd, d_speeds, ref = gait_data_at(speed)
-    except (FileNotFoundError, ValueError):
-        d_mean = None
+    first = next(iter(groups.values()))[0]["joints"]["arrays"]
+    speeds, ph = first["speed_mps"], first["phase"]
     names = model_lib.JOINT_NAMES
-    fig, axes = plt.subplots(2, 4, figsize=(14, 6))
-    axes = axes.ravel()
-    ph32 = np.arange(32) / 32.0
-    for j in range(7):
-        ax = axes[j]
-        if d_mean is not None and j >= 1:
-            k = j - 1
-            ax.plot(ph32, np.degrees(d_mean[:, k]), "k-", lw=1.5, label="gait data (mean of 5 cycles)")
-            ax.fill_between(ph32, np.degrees(d_mean[:, k] - d_sd[:, k]), np.degrees(d_mean[:, k] + d_sd[:, k]),
-                            color="k", alpha=0.12)
-            ax.plot(ph32, np.degrees(ref[:, k]), "k:", lw=1.2, label="generator reference")
-        for group, members in groups.items():
-            a = [m["joints"]["arrays"] for m in members]
-            ph = a[0]["phase"]
-            if len(a) == 1:
-                mean, sd = a[0]["q_mean_rad"][:, j], a[0]["q_sd_rad"][:, j]
-            else:
-                stack = np.stack([x["q_mean_rad"][:, j] for x in a])
-                mean, sd = np.nanmean(stack, 0), np.nanstd(stack, 0)
-            line, = ax.plot(ph, np.degrees(mean), lw=1.2, label=_label(group, members))
-            ax.fill_between(ph, np.degrees(mean - sd), np.degrees(mean + sd), color=line.get_color(), alpha=0.2)
-        ax.set_title(names[j])
-        ax.set_xlabel("gait phase (cycles)")
-        ax.grid(alpha=0.3)
-    axes[0].set_ylabel("angle (deg, robot convention)")
-    handles, labels = axes[1].get_legend_handles_labels()
-    axes[7].axis("off")
-    axes[7].legend(handles, labels, fontsize=7, loc="center")
-    fig.suptitle(f"Joint trajectories at {speed:g} m/s (flat ground, after the warm-up); phase 0 = right foot "
-                 f"strike of the reference")
-    _save(fig, path, dpi=100)
+    fig, axes = plt.subplots(len(speeds), 7, figsize=(21, 3.1 * len(speeds)), squeeze=False)
+    for i, v in enumerate(speeds):
+        for j in range(7):
+            ax = axes[i, j]
+            if j >= 1:
+                k = j - 1
+                d, dsd = np.degrees(first["data_mean_rad"][i, :, k]), np.degrees(first["data_sd_rad"][i, :, k])
+                ax.plot(ph, d, "k-", lw=1.5, label=f"gait data (mean of {imitation.DATA_CYCLES} cycles)")
+                ax.fill_between(ph, d - dsd, d + dsd, color="k", alpha=0.12)
+                ax.plot(ph, np.degrees(first["q_ref_rad"][i, :, k]), "k:", lw=1.4, label="generator reference")
+            for group, members in groups.items():
+                a = [m["joints"]["arrays"] for m in members]
+                stack = np.stack([x["q_mean_rad"][i, :, j] for x in a])
+                mean = stack[0] if len(a) == 1 else np.nanmean(stack, 0)
+                sd = a[0]["q_sd_rad"][i, :, j] if len(a) == 1 else np.nanstd(stack, 0)
+                line, = ax.plot(ph, np.degrees(mean), lw=1.2, label=_label(group, members))
+                ax.fill_between(ph, np.degrees(mean - sd), np.degrees(mean + sd), color=line.get_color(), alpha=0.2)
+            title = f"{names[j]}, {v:g} m/s"
+            if len(groups) == 1:
+                sc = next(iter(groups.values()))[0]["joints"]["scalars"]
+                key = imitation.speed_key(v)
+                if j == 0:
+                    title += f"\nmean |pitch| {sc.get(f'torso_pitch_mean_abs_deg_{key}', np.nan):.1f} deg"
+                else:
+                    kind = M.LEG_JOINT_KINDS[(j - 1) % 3]
+                    title += f"\nRMSE {kind} (both legs) {sc.get(f'ref_{kind}_rmse_deg_{key}', np.nan):.1f} deg"
+            ax.set_title(title, fontsize=8)
+            ax.grid(alpha=0.3)
+            if i == len(speeds) - 1:
+                ax.set_xlabel("reference phase (cycles)")
+        axes[i, 0].set_ylabel("angle (deg, robot convention)")
+    handles, labels = axes[0, 1].get_legend_handles_labels()
+    fig.legend(handles, labels, fontsize=8, loc="lower center", ncol=min(len(labels), 6))
+    fig.suptitle("Joint trajectories on flat ground after the warm-up; phase 0 = right foot strike of the reference")
+    fig.tight_layout(rect=(0, 0.05, 1, 0.96))
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
 
 
 def fig_walk(all_results, path):

@@ -240,7 +240,7 @@ class Evaluator:
                                    "wall_s": tr0["wall_s"], "host_s": tr0["host_s"]}
             for d in group:
                 tr = traces[d.name]
-                summary = d.summarise(tr, env.config.ctrl_dt_s)
+                summary = d.summarise(tr, env.config.ctrl_dt_s, env=env)
                 summary["grid"] = {"axes": {n: np.asarray(v).tolist() for n, v in d.axes}, "shape": list(d.shape),
                                    "duration_s": d.duration_s, "warmup_s": d.warmup_s,
                                    "description": d.description, "environment": terrain, "pool": name}
@@ -253,6 +253,11 @@ class Evaluator:
                          + " ".join(f"{k}={_fmt(v)}" for k, v in summary["scalars"].items()))
             self.log(f"  pool {name}: {meta['pools'][name]['trials']} trials, batches {list(tr0['batches'])}, "
                      f"{tr0['segments']} segments in {tr0['wall_s']:.1f} s")
+        if "walk" in results:
+            verdict = demos_lib.walk_verdict(results["walk"]["scalars"], results.get("joints", {}).get("scalars"),
+                                             policy.env_overrides)
+            results["walk"]["scalars"].update(verdict)
+            self.log("  walk test: " + " ".join(f"{k}={_fmt(v)}" for k, v in verdict.items()))
         results["_meta"] = meta
         if out_dir is not None:
             save(results, Path(out_dir))
