@@ -142,7 +142,7 @@ def test_metric_input_errors():
 
 
 def test_walk_acceptance_test_on_hand_made_trials():
-    (d,) = D.make_demos(("walk",))
+    d = D.make_demos(("walk",))[0]
     assert d.shape == (13, 8) and d.duration_s == 40.0 and d.stop_on_goal
     np.testing.assert_allclose(d.axis("speed_mps")[[0, -1]], [0.4, 1.6])
     T = d.n_steps(DT)
@@ -412,7 +412,7 @@ def test_shrink_ladder_and_pools():
     assert suite.batch_sizes(by_terrain)["velocity+rotation"] == 205 + 930
     assert [suite.pool_name(g) for _, g in suite.plan(full)] == [d.name for d in full]
     for merge in ("all", "terrain"):
-        assert [suite.pool_name(g) for _, g in suite.plan(D.make_demos(("noisy", "walk")), merge)] == ["noisy", "walk"]
+        assert [suite.pool_name(g) for _, g in suite.plan(D.make_demos(("noisy", "walk")), merge)] == ["noisy", "walk", "joints"]
     with pytest.raises(ValueError, match="merge_table='on'"):
         suite.plan(full, "on")
     cpu = suite.EvalConfig().resolved("cpu")
