@@ -27,3 +27,8 @@ def test_curves_from_metrics_csv(tmp_path):
     assert both.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with pytest.raises(ValueError, match="one label per run"):
         curves.plot_comparison([tmp_path, tmp_path], ["a"], tmp_path / "cmp.png")
+    by_update = curves.plot_comparison([tmp_path], ["a"], tmp_path / "upd.png", x="update",
+                                       panels=curves.PANELS + curves.IMITATION_PANELS)
+    assert by_update.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(ValueError, match="x='time'"):
+        curves.plot_comparison([tmp_path], ["a"], tmp_path / "cmp.png", x="time")

@@ -1,11 +1,12 @@
 """Training curves (PNG) from a run's ``metrics.csv``.
 
     python -m mjx_biped.ppo.curves RUN_DIR [--out RUN_DIR/training_curve.png]
-    python -m mjx_biped.ppo.curves RUN_A RUN_B ... --labels A B ... --out compare.png
+    python -m mjx_biped.ppo.curves RUN_A RUN_B ... --labels A B ... --out compare.png [--x update] [--imitation]
 
 One run: panels against environment steps of episode reward, episode length (control steps), speed error
 (m/s), and the per-step reward terms ``step/reward/<term>``. Several runs: the first three panels with one
-line per run (``plot_comparison``).
+line per run (``plot_comparison``), against environment steps or PPO updates (``--x update``);
+``--imitation`` adds the per-step hip / knee / ankle position-imitation terms and the policy's entropy.
 """
 
 from __future__ import annotations
@@ -18,6 +19,11 @@ import numpy as np
 
 PANELS = (("episode/reward", "episode reward"), ("episode/length", "episode length (10 ms steps)"),
           ("episode/speed_error_mps", "speed error |v - v*| (m/s)"))
+IMITATION_PANELS = (("step/reward/imitation_hip_pos", "hip position imitation term / step (max 0.75)"),
+                    ("step/reward/imitation_knee_pos", "knee position imitation term / step (max 0.75)"),
+                    ("step/reward/imitation_ankle_pos", "ankle position imitation term / step (max 0.25)"),
+                    ("entropy", "policy entropy (nats)"))
+X_AXES = {"env_steps": ("env_steps", 1e-6, "environment steps (millions)"), "update": ("update", 1.0, "PPO updates")}
 
 
 def read_metrics(run_dir) -> dict[str, np.ndarray]:
@@ -63,22 +69,31 @@ def _save(fig, out: Path) -> Path:
     return out
 
 
-def plot_comparison(run_dirs, labels, out, title=None) -> Path:
-    """Episode reward, length and speed error of several runs against environment steps, one line each."""
+def plot_comparison(run_dirs, labels, out, title=None, x="env_steps", panels=PANELS) -> Path:
+    """``panels`` ((metrics.csv column, label), ...) of several runs against ``x`` (a key of ``X_AXES``), one
+    line per run; three panels a row."""
     if len(labels) != len(run_dirs):
         raise ValueError(f"{len(labels)} labels for {len(run_dirs)} runs: give one label per run")
+    if x not in X_AXES:
+        raise ValueError(f"x={x!r}: expected one of {sorted(X_AXES)}")
+    column, scale, xlabel = X_AXES[x]
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(1, len(PANELS), figsize=(4.4 * len(PANELS), 3.6))
+    ncol = min(3, len(panels))
+    nrow = -(-len(panels) // ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4.4 * ncol, 3.6 * nrow), squeeze=False)
+    axes = axes.ravel()
     for run_dir, label in zip(run_dirs, labels):
         m = read_metrics(run_dir)
-        for ax, (key, _) in zip(axes, PANELS):
+        for ax, (key, _) in zip(axes, panels):
             if key in m:
-                ax.plot(m["env_steps"] / 1e6, m[key], lw=1.2, label=label)
-    for ax, (_, ylabel) in zip(axes, PANELS):
-        ax.set_xlabel("environment steps (millions)")
-        ax.set_ylabel(ylabel)
+                ax.plot(m[column] * scale, m[key], lw=1.2, label=label)
+    for ax in axes[len(panels):]:
+        ax.axis("off")
+    for ax, (_, ylabel) in zip(axes, panels):
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(ylabel, fontsize=8)
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7)
     if title:
@@ -92,6 +107,8 @@ def main(argv=None):
     p.add_argument("--labels", nargs="+", help="one per run (several runs; default: the directory names)")
     p.add_argument("--out", type=Path, help="required with several runs")
     p.add_argument("--title")
+    p.add_argument("--x", default="env_steps", choices=sorted(X_AXES), help="several runs: the x axis")
+    p.add_argument("--imitation", action="store_true", help="several runs: add the imitation terms and entropy")
     args = p.parse_args(argv)
     if len(args.run_dirs) == 1:
         print(f"wrote {plot_curves(args.run_dirs[0], args.out, args.title)}")
@@ -99,7 +116,8 @@ def main(argv=None):
     if args.out is None:
         p.error("--out is required when comparing several runs")
     labels = args.labels or [d.name for d in args.run_dirs]
-    print(f"wrote {plot_comparison(args.run_dirs, labels, args.out, args.title)}")
+    panels = PANELS + IMITATION_PANELS if args.imitation else PANELS
+    print(f"wrote {plot_comparison(args.run_dirs, labels, args.out, args.title, args.x, panels)}")
 
 
 if __name__ == "__main__":
