@@ -7,9 +7,9 @@
 #                                                         # $OUT/train_$TAG.tgz (TAG defaults to CONFIG)
 #   bash scripts/gpu_session.sh bench-train [CONFIG]      # bench/train_throughput.py (15 M steps, env rate beside)
 #   bash scripts/gpu_session.sh best                      # the TAG of this call's runs whose walk test did best
-#   bash scripts/gpu_session.sh sweep CONFIG 'TAG ARGS' ...  # one `train` run per quoted spec (TAG, then its
-#                                                         # train.py flags), each bounded by SWEEP_TIMEOUT
-#                                                         # (s, default 170), then `pack`
+#   bash scripts/gpu_session.sh sweep 'TAG CONFIG ARGS' ... # one `train` run per quoted spec (TAG, the
+#                                                         # configuration, its train.py flags), each bounded
+#                                                         # by SWEEP_TIMEOUT (s, default 170), then `pack`
 #   bash scripts/gpu_session.sh pack [NAME]               # every file of $OUT into $OUT/NAME.tgz (default all):
 #                                                         # one file back, whatever the number of runs
 #   bash scripts/gpu_session.sh eval CKPT...              # the full evaluation grid of exported checkpoints
@@ -109,14 +109,14 @@ case "$mode" in
     tar czf "$OUT/train_$tag.tgz" -C "$OUT" "$tag" "run_$tag" "walk_$tag" && \
       rm -rf "${OUT:?}/$tag" "${OUT:?}/run_$tag" "${OUT:?}/walk_$tag"
     ;;
-  sweep)   # runs of one configuration that differ in their flags, one after the other, then one archive
-    config=${1:?sweep needs CONFIG}; shift
+  sweep)   # training runs one after the other (configurations and flags per spec), then one archive
+    [ $# -gt 0 ] || { echo "sweep needs 'TAG CONFIG [ARGS]' specs" >&2; exit 2; }
     for spec in "$@"; do
-      read -r tag args <<< "$spec"
+      read -r tag config args <<< "$spec"
       # shellcheck disable=SC2086  # the spec's flags are split on purpose
       TAG=$tag WALK=${WALK:-0} TRAIN_TIMEOUT=${SWEEP_TIMEOUT:-170} bash "$0" train "$config" $args
     done
-    bash "$0" pack "${PACK:-sweep_$config}"
+    bash "$0" pack "${PACK:-sweep}"
     ;;
   pack)
     name=${1:-all}
@@ -186,5 +186,5 @@ PY
     awk '$1 == "noisy/planes" && $2 == "while" && $5 ~ /^[0-9]+$/ {print $5, $NF, $3, $4}' "$OUT/step_cost.txt" \
       | sort -k1,1nr -k2,2n | head -1 | awk '{print "--cholesky " $3 " --linesearch " $4}'
     ;;
-  *) echo "usage: $0 bench-env | train [CONFIG [ARGS]] | sweep CONFIG SPEC... | pack [NAME] | best | bench-train [CONFIG] | eval CKPT... | bench-eval [ARGS] | best-flags | bench-step | best-step" >&2; exit 2 ;;
+  *) echo "usage: $0 bench-env | train [CONFIG [ARGS]] | sweep SPEC... | pack [NAME] | best | bench-train [CONFIG] | eval CKPT... | bench-eval [ARGS] | best-flags | bench-step | best-step" >&2; exit 2 ;;
 esac
