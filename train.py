@@ -11,6 +11,9 @@ gpu-paper on a GPU and cpu-smoke otherwise.
 Every run directory gets config.json, run.json (config, seed, package versions, devices, git commit),
 metrics.csv, TensorBoard events under tb/, and orbax checkpoints under checkpoints/.
 ``--resume RUN_DIR`` continues a run from its latest checkpoint with its saved config.
+``--seeds 0 1 2`` trains one configuration for several seeds as one program (a population,
+``mjx_biped.ppo.trainer``): member k's run directory is ``RUN_DIR/seed<k>`` (a single run's layout, exportable
+and resumable alone), ``RUN_DIR/population.json`` lists them, and ``--resume RUN_DIR`` resumes them all.
 Multi-host: start the same command on every host with ``--distributed`` (calls
 ``jax.distributed.initialize()``; coordinator address etc. from the usual JAX environment variables).
 """
@@ -38,6 +41,7 @@ def parse_args(argv=None):
     ap.add_argument("--total-steps", type=int, help="total environment steps (the paper: 15 000 000)")
     ap.add_argument("--episode-length", type=int, help="control steps before truncation (default: the env's)")
     ap.add_argument("--seed", type=int)
+    ap.add_argument("--seeds", type=int, nargs="+", help="train these seeds as one population (one program)")
     ap.add_argument("--init-std", type=float, help="initial action std (default 1.0, SB3's log_std_init 0)")
     ap.add_argument("--action-distribution", help="clipped_normal (default, SB3's) or tanh_normal (brax's)")
     ap.add_argument("--env-override", action="append", default=[], metavar="FIELD=VALUE",
@@ -99,19 +103,27 @@ def main(argv=None) -> int:
             given = [f"--{k.replace('_', '-')}" for k in ("config", "preset", "env", "num_envs", "unroll_length",
                                                           "minibatch_size", "epochs", "total_steps", "seed",
                                                           "episode_length", "run_dir", "checkpoint_every", "init_std",
-                                                          "action_distribution")
+                                                          "action_distribution", "seeds")
                      if getattr(args, k) is not None] + (["--env-override"] if args.env_override else [])
             if given:
                 raise configs.ConfigError(f"--resume continues the saved config; these flags cannot change it: "
                                           f"{' '.join(given)}")
             run_dir = Path(args.resume)
-            cfg = configs.TrainConfig.from_dict(runlog.read_config(run_dir))
+            seeds = trainer.read_population(run_dir)
+            cfg = configs.TrainConfig.from_dict(runlog.read_config(
+                trainer.member_dirs(run_dir, seeds)[0] if seeds else run_dir))
             if args.log_every is not None:
                 import dataclasses
                 cfg = dataclasses.replace(cfg, log_every_updates=args.log_every)
             preset = "resumed"
         else:
             cfg, preset = build_config(args, jax.default_backend())
+            seeds = args.seeds
+            if seeds and args.seed is not None:
+                raise configs.ConfigError("give --seed or --seeds, not both")
+            if seeds and len(seeds) == 1:                  # a population of one is the single run of that seed
+                import dataclasses
+                cfg, seeds = dataclasses.replace(cfg, seed=seeds[0]), None
             run_dir = Path(args.run_dir) if args.run_dir else Path("runs") / (
                 f"{cfg.name}-{preset}-{datetime.datetime.now(datetime.timezone.utc):%Y%m%dT%H%M%SZ}")
         configs.validate(cfg, len(jax.devices()))
@@ -127,10 +139,16 @@ def main(argv=None) -> int:
     print(f"{p.num_envs} envs x {p.unroll_length} steps = {p.samples_per_update} samples/update, "
           f"{p.num_updates} updates for {p.total_env_steps:,} steps; minibatch {p.minibatch_size} "
           f"({p.samples_per_update // p.minibatch_size} per epoch x {p.num_epochs} epochs); "
-          f"devices {[str(d) for d in jax.devices()]}; run dir {run_dir}")
-    trainer.train(cfg, run_dir, resume=bool(args.resume), num_updates=args.max_updates)
+          f"devices {[str(d) for d in jax.devices()]}; run dir {run_dir}"
+          + (f"; population of seeds {seeds}" if seeds and len(seeds) > 1 else ""))
+    try:
+        trainer.train(cfg, run_dir, resume=bool(args.resume), num_updates=args.max_updates, seeds=seeds)
+    except configs.ConfigError as e:
+        print(f"train.py: error: {e}", file=sys.stderr)
+        return 2
     from mjx_biped.ppo.curves import plot_curves
-    print(f"done: {run_dir} (training curve {plot_curves(run_dir)})")
+    dirs = trainer.member_dirs(run_dir, seeds) if seeds and len(seeds) > 1 else [run_dir]
+    print("done: " + "; ".join(f"{d} (training curve {plot_curves(d)})" for d in dirs))
     return 0
 
 

@@ -4,6 +4,7 @@
     python bench/train_throughput.py --preset gpu --total-steps 3000000                 # another recipe, shorter
     python bench/train_throughput.py --env toy --preset cpu-smoke --num-envs 256        # CPU, quick
     python bench/train_throughput.py --env-override cholesky=unrolled --env-override linesearch=while
+    python bench/train_throughput.py --population 6                    # + 6 seeds as one program, side by side
 
 Prints, for the device it runs on:
   env only  : the wrapped, vmapped environment stepped with uniform random actions in [-1, 1] inside one
@@ -13,7 +14,10 @@ Prints, for the device it runs on:
               checkpoints or files: wall time including compilation, split into imports, build (env and
               networks, Python), time to the end of the first update (compilation) and the updates after it,
               and steps/s over the updates after the first; "process" adds the Python start before main();
-  and training steps/s as a fraction of env-only steps/s.
+  and training steps/s as a fraction of env-only steps/s;
+  population (``--population N``): the same training for seeds 0..N-1 as one program (``train.py --seeds``),
+              its wall time including build and compilation beside the single run's, the work per wall
+              second relative to the single run, and the device's peak memory after each (GPU only).
 """
 
 from __future__ import annotations
@@ -83,6 +87,8 @@ def main(argv=None):
     ap.add_argument("--env-override", action="append", default=[], metavar="FIELD=VALUE",
                     help="an environment-config field, as train.py's (e.g. cholesky=unrolled); repeatable")
     ap.add_argument("--env-seconds", type=float, default=10.0, help="how long to time env-only stepping")
+    ap.add_argument("--population", type=int, default=0, metavar="N",
+                    help="also train N seeds as one population and print it beside the single run")
     ap.add_argument("--json", help="also write the numbers to this file")
     args = ap.parse_args(argv)
 
@@ -136,9 +142,42 @@ def main(argv=None):
                env_overrides=cfg.env_overrides,
                env_steps_per_s=env_r["steps_per_s"], env_compile_s=env_r["compile_s"],
                ratio=rate_train / env_r["steps_per_s"])
+    if args.population > 1:
+        res["population"] = population_run(cfg, args.population, train_wall, res)
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=2))
     return res
+
+
+def peak_memory_bytes():
+    import jax
+    stats = jax.devices()[0].memory_stats() or {}
+    return stats.get("peak_bytes_in_use")
+
+
+def population_run(cfg, members: int, single_wall_s: float, single: dict) -> dict:
+    """Train seeds 0..members-1 as one program; print its wall time beside the single run's."""
+    from mjx_biped.ppo import trainer
+    mem_single = peak_memory_bytes()
+    t0 = time.perf_counter()
+    tr = trainer.build(cfg, members=members)
+    _, _, hist = trainer.train(cfg, None, progress_line=False, trainer=tr, seeds=list(range(members)))
+    wall = time.perf_counter() - t0
+    mem_pop = peak_memory_bytes()
+    rate = hist[0][-1]["steps_per_s"]
+    gain = members * single_wall_s / wall
+    gib = lambda b: f"{b / 2**30:.2f} GiB" if b else "n/a"
+    print()
+    print(f"{'':28s}{'one run':>16s}{f'{members} members':>16s}")
+    print(f"{'wall s (build + compile)':28s}{single_wall_s:16.1f}{wall:16.1f}")
+    print(f"{'steps/s, all members':28s}{single['train_steps_per_s']:16,.0f}{rate:16,.0f}")
+    print(f"{'peak device memory':28s}{gib(mem_single):>16s}{gib(mem_pop):>16s}")
+    rewards = ", ".join(f"{h[-1]['episode/reward']:.1f}" for h in hist)
+    print(f"population: {members} members in {wall / single_wall_s:.2f} x the wall time of one "
+          f"= {gain:.2f} x the work per wall second (final episode rewards {rewards})")
+    return dict(members=members, wall_s=wall, steps_per_s=rate, work_per_second_vs_single=gain,
+                peak_bytes_single=mem_single, peak_bytes_population=mem_pop,
+                final_episode_rewards=[h[-1]["episode/reward"] for h in hist])
 
 
 if __name__ == "__main__":

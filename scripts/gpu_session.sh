@@ -4,7 +4,9 @@
 #   bash scripts/gpu_session.sh bench-env                 # env throughput table, 1024 / 8192 / 32768 envs
 #   bash scripts/gpu_session.sh train CONFIG [ARGS...]    # train.py --preset $PRESET (default gpu-paper) for CONFIG, export
 #                                                         # its policy-only checkpoint, walk test, all in
-#                                                         # $OUT/train_$TAG.tgz (TAG defaults to CONFIG)
+#                                                         # $OUT/train_$TAG.tgz (TAG defaults to CONFIG);
+#                                                         # with --seeds A B ... a population: every member
+#                                                         # exported, no walk test
 #   bash scripts/gpu_session.sh bench-train [CONFIG]      # bench/train_throughput.py (15 M steps, env rate beside)
 #   bash scripts/gpu_session.sh best                      # the TAG of this call's runs whose walk test did best
 #   bash scripts/gpu_session.sh sweep 'TAG CONFIG ARGS' ... # one `train` run per quoted spec (TAG, the
@@ -89,16 +91,23 @@ case "$mode" in
     if [ -d "$run/checkpoints" ]; then
       targs=(--resume "$run"); echo "resuming $run"
     else
-      targs=(--config "$config" --preset "${PRESET:-gpu-paper}" --run-dir "$run" --seed 0 --checkpoint-every 10 "$@")
+      seed=(--seed 0); [[ " $* " == *" --seeds "* ]] && seed=()   # a population names its own seeds
+      targs=(--config "$config" --preset "${PRESET:-gpu-paper}" --run-dir "$run" "${seed[@]}" --checkpoint-every 10 "$@")
     fi
     ( time timeout "${TRAIN_TIMEOUT:-400}" python3 train.py "${targs[@]}" ) >> "$OUT/train_$tag.log" 2>&1
     grep -v warp "$OUT/train_$tag.log" | tail -12
-    python3 -m mjx_biped.ppo.policy export "$run" "$OUT/$tag" 2>&1 | grep -v warp | tail -2
-    python3 -m mjx_biped.ppo.curves "$run" 2>&1 | grep -v warp | tail -1
+    if [ -f "$run/population.json" ]; then   # train.py --seeds: one exported policy per member, $OUT/$tag/seedK
+      for m in "$run"/seed*/; do
+        python3 -m mjx_biped.ppo.policy export "$m" "$OUT/$tag/$(basename "$m")" 2>&1 | grep -v warp | tail -1
+      done
+    else
+      python3 -m mjx_biped.ppo.policy export "$run" "$OUT/$tag" 2>&1 | grep -v warp | tail -2
+      python3 -m mjx_biped.ppo.curves "$run" 2>&1 | grep -v warp | tail -1
+    fi
     # the full training state (~80 MB with every env) stays on the machine; the rest comes back
-    mkdir -p "$OUT/run_$tag" && tar -C "$run" --exclude=./checkpoints --exclude=./tb -cf - . | tar -C "$OUT/run_$tag" -xf -
+    mkdir -p "$OUT/run_$tag" && tar -C "$run" --exclude=checkpoints --exclude=tb -cf - . | tar -C "$OUT/run_$tag" -xf -
     mkdir -p "$OUT/walk_$tag"
-    if [ "${WALK:-1}" != 0 ]; then   # WALK=0: no walk test here (run it where the archive goes)
+    if [ "${WALK:-1}" != 0 ] && [ ! -f "$run/population.json" ]; then   # WALK=0: no walk test here
       python3 eval.py --checkpoint "$OUT/$tag" --demos walk --out "$OUT/walk_$tag" --no-progress \
         > "$OUT/walk_$tag.log" 2>&1
       grep -v warp "$OUT/walk_$tag.log" | tail -8

@@ -7,6 +7,12 @@ of the early stop and the normaliser statistics are averaged / summed over devic
 parameters and optimizer state stay identical (replicated) everywhere. Written with ``jax.shard_map``, so the
 same code runs on one device, on several, and across hosts after ``jax.distributed.initialize()``.
 
+Populations (``build(..., members=M)``): M members of one configuration that differ only in their seed train
+as ONE program - the per-device update is ``vmap``ped over a leading member axis of every TrainState leaf
+(parameters, optimizer states, normalisers, environment states, keys), so member i computes what the single
+run of its seed computes (up to float round-off of the batched kernels). Each member writes the run directory a
+single run writes (``<run_dir>/seed<k>/``), so its checkpoints, exports and curves are those of a single run.
+
 Python only runs between updates (logging, checkpoints); nothing Python runs inside an update.
 """
 
@@ -93,8 +99,9 @@ class Trainer:
     optimizer: optax.GradientTransformation
     mesh: Mesh
     state_spec: TrainState
-    init_fn: Callable     # key -> TrainState
-    update_fn: Callable   # TrainState -> (TrainState, metrics)
+    init_fn: Callable     # key -> TrainState (members > 1: keys [M, 2] -> the members' states, stacked)
+    update_fn: Callable   # TrainState -> (TrainState, metrics); members > 1: metrics [M]
+    members: int = 1
 
     @property
     def num_devices(self) -> int:
@@ -114,17 +121,21 @@ def _strong(tree):
     return jax.tree.map(lambda x: jnp.asarray(x, dtype=jnp.asarray(x).dtype), tree)
 
 
-def _specs() -> TrainState:
-    """Replicated: parameters, optimizer, normaliser, key, counter. Split over devices: envs and carries."""
-    return TrainState(params=P(), opt_state=P(), normalizer=P(), env_state=P(AXIS), carry=P(AXIS), key=P(),
-                      update=P())
+def _specs(population: bool = False) -> TrainState:
+    """Replicated: parameters, optimizer, normaliser, key, counter. Split over devices: envs and carries (their
+    axis 1 in a population, whose axis 0 is the member)."""
+    envs = P(None, AXIS) if population else P(AXIS)
+    return TrainState(params=P(), opt_state=P(), normalizer=P(), env_state=envs, carry=envs, key=P(), update=P())
 
 
-def build(cfg: TrainConfig, devices=None, env=None) -> Trainer:
-    """Validate (pure Python, nothing compiled), then build the env, networks and jitted functions."""
+def build(cfg: TrainConfig, devices=None, env=None, members: int = 1) -> Trainer:
+    """Validate (pure Python, nothing compiled), then build the env, networks and jitted functions.
+    ``members`` > 1: a population of that many members (seeds) trained as one program (module doc)."""
     devices = list(devices if devices is not None else jax.devices())
     D = len(devices)
     validate(cfg, D)
+    if int(members) != members or members < 1:
+        raise ConfigError(f"members={members!r}: expected an integer >= 1")
     if env is None:
         raw_env, episode_length = make_env(cfg)
     else:
@@ -135,7 +146,7 @@ def build(cfg: TrainConfig, devices=None, env=None) -> Trainer:
     nets = make_actor_critic(net_cfg, obs_size, int(raw_env.action_size), p.normalize_observations)
     optimizer = make_optimizer(p)
     mesh = Mesh(np.asarray(devices), (AXIS,))
-    spec = _specs()
+    spec = _specs(members > 1)
 
     n_local = p.num_envs // D
     T = p.unroll_length
@@ -257,17 +268,48 @@ def build(cfg: TrainConfig, devices=None, env=None) -> Trainer:
                          carry=carry, key=key, update=ts.update + 1)
         return new, metrics
 
-    init_fn = jax.jit(jax.shard_map(init_local, mesh=mesh, in_specs=P(), out_specs=spec, check_vma=False))
+    init_one = jax.jit(jax.shard_map(init_local, mesh=mesh, in_specs=P(), out_specs=_specs(), check_vma=False))
+    if members > 1:
+        # The members' initial states are the single runs' ones, stacked: a vmapped init program hung
+        # intermittently on the CPU (XLA, 2026-12-18: about 1 run in 4, waiting on its output forever).
+        update_local = jax.vmap(update_local)
+        init_fn = None
+    else:
+        init_fn = init_one
     update_fn = jax.jit(jax.shard_map(update_local, mesh=mesh, in_specs=(spec,), out_specs=(spec, P()),
                                       check_vma=False),
                         donate_argnums=0)
-    return Trainer(cfg, env_w, raw_env, nets, optimizer, mesh, spec, init_fn, update_fn)
+    tr = Trainer(cfg, env_w, raw_env, nets, optimizer, mesh, spec, init_fn, update_fn, int(members))
+    if members > 1:
+        tr.init_fn = lambda keys: stack_members([init_one(k) for k in keys], tr)
+    return tr
 
 
-def initial_state(trainer: Trainer, seed: int | None = None) -> TrainState:
-    seed = trainer.cfg.seed if seed is None else seed
-    key = jax.device_put(jax.random.PRNGKey(seed), NamedSharding(trainer.mesh, P()))
-    return trainer.init_fn(key)
+def initial_state(trainer: Trainer, seed: int | None = None, seeds=None) -> TrainState:
+    """The initial state of the run of ``seed`` (default: the config's), or of a population's ``seeds``."""
+    if trainer.members > 1:
+        if seeds is None or len(seeds) != trainer.members:
+            raise ValueError(f"a population of {trainer.members} members needs {trainer.members} seeds, got {seeds}")
+        key = jnp.stack([jax.random.PRNGKey(int(s)) for s in seeds])
+    else:
+        key = jax.random.PRNGKey(trainer.cfg.seed if seed is None else seed)
+    return trainer.init_fn(jax.device_put(key, NamedSharding(trainer.mesh, P())))
+
+
+def member(ts: TrainState, i: int) -> TrainState:
+    """Member ``i`` of a population state (a single run's state), as host (numpy) arrays: one transfer of
+    the whole state, no per-leaf device operations."""
+    return jax.tree.map(lambda x: x[i], jax.device_get(ts))
+
+
+def stack_members(states, trainer: Trainer) -> TrainState:
+    """A population state from single-run states (initial or restored), placed by the population's shardings."""
+    stacked = jax.tree.map(lambda *xs: jnp.stack(xs), *states)
+
+    def place(field):
+        sharding = NamedSharding(trainer.mesh, getattr(trainer.state_spec, field))
+        return jax.tree.map(lambda x: jax.device_put(x, sharding), getattr(stacked, field))
+    return TrainState(**{f.name: place(f.name) for f in dataclasses.fields(TrainState)})
 
 
 def state_for_checkpoint(trainer: Trainer, ts: TrainState) -> TrainState:
@@ -290,44 +332,90 @@ def fmt_duration(s: float) -> str:
 
 
 # ---------------------------------------------------------------------------------------------- the loop
+POPULATION_FILE = "population.json"   # in a population's run directory: its seeds and member directories
+
+
+def member_dirs(run_dir: Path, seeds) -> list[Path]:
+    return [run_dir / f"seed{int(s)}" for s in seeds]
+
+
+def read_population(run_dir) -> list[int] | None:
+    """The seeds of the population whose run directory this is, or None for a single run."""
+    import json
+    path = Path(run_dir) / POPULATION_FILE
+    return [int(s) for s in json.loads(path.read_text())["seeds"]] if path.is_file() else None
+
+
 def train(cfg: TrainConfig, run_dir: str | Path | None, *, resume: bool = False, num_updates: int | None = None,
           devices=None, env=None, log=print, progress_line: bool = True,
-          trainer: Trainer | None = None) -> tuple[Trainer, TrainState, list]:
-    """Train (or resume) and return (trainer, final state, list of metric dicts).
+          trainer: Trainer | None = None, seeds=None) -> tuple[Trainer, TrainState, list]:
+    """Train (or resume) and return (trainer, final state, metric rows).
 
     ``run_dir`` None: no files (tests, benchmarks). ``num_updates``: stop after that many updates in total
     (the schedules still run to ``total_env_steps``; used by the resume test and benchmarks).
-    ``trainer``: an already built Trainer for ``cfg`` (reuses its compiled functions).
+    ``trainer``: an already built Trainer for ``cfg`` up to the seed (reuses its compiled functions).
+    ``seeds`` (two or more): train them as one population (``build(members=...)``); member k's run directory is
+    ``run_dir/seed<k>``, the returned state has a leading member axis and the rows are one list per member.
     """
     from mjx_biped.ppo import runlog
 
     t_start = time.perf_counter()
+    seeds = [int(x) for x in seeds] if seeds is not None and len(seeds) > 1 else None
+    if seeds is not None and len(set(seeds)) != len(seeds):
+        raise ConfigError(f"seeds {seeds} repeat a seed")
+    M = len(seeds) if seeds else 1
     if trainer is None:
-        trainer = build(cfg, devices=devices, env=env)
-    elif trainer.cfg != cfg:
-        raise ValueError("train(): the given trainer was built for another config")
+        trainer = build(cfg, devices=devices, env=env, members=M)
+    elif dataclasses.replace(trainer.cfg, seed=0) != dataclasses.replace(cfg, seed=0) or trainer.members != M:
+        raise ValueError("train(): the given trainer was built for another config or population size")
     p = cfg.ppo
     run_dir = Path(run_dir) if run_dir is not None else None
-    ckpt_dir = run_dir / "checkpoints" if run_dir is not None else None
+    member_cfgs = [dataclasses.replace(cfg, seed=s) for s in seeds] if seeds else [cfg]
+    dirs = ([None] * M if run_dir is None else member_dirs(run_dir, seeds) if seeds else [run_dir])
+    ckpt_dirs = [d / "checkpoints" if d is not None else None for d in dirs]
 
-    ts = initial_state(trainer)
+    ts = initial_state(trainer, seed=cfg.seed, seeds=seeds)
     if resume:
-        if ckpt_dir is None or ckpt_lib.latest_step(ckpt_dir) is None:
-            raise FileNotFoundError(f"--resume: no checkpoint under {ckpt_dir}")
-        target = state_for_checkpoint(trainer, ts)
-        restored, _, step = ckpt_lib.restore(ckpt_dir, target)
+        if any(c is None or ckpt_lib.latest_step(c) is None for c in ckpt_dirs):
+            raise FileNotFoundError(f"--resume: no checkpoint under {[str(c) for c in ckpt_dirs]}")
+        # the restore target needs only shapes and dtypes: host zeros shaped like one member
+        one = jax.tree.map(lambda x: np.zeros(x.shape[1:], x.dtype), ts) if seeds else ts
+        target = state_for_checkpoint(trainer, one)
+        restored, steps = [], []
+        for c in ckpt_dirs:
+            r, _, step = ckpt_lib.restore(c, target)
+            restored.append(r)
+            steps.append(step)
+        if len(set(steps)) != 1:
+            raise ValueError(f"--resume: the members' latest checkpoints are of different updates {steps}")
+        new = stack_members(restored, trainer) if seeds else restored[0]
         if not cfg.checkpoint_env_state:
-            restored = restored.replace(env_state=ts.env_state, carry=ts.carry)
-        ts = restored
-        log(f"resumed from {ckpt_dir / str(step)} at update {int(ts.update)}")
+            new = new.replace(env_state=ts.env_state, carry=ts.carry)
+        ts = new
+        log(f"resumed from {', '.join(str(c) for c in ckpt_dirs)} at update {steps[0]}")
 
-    logger = (runlog.RunLogger(run_dir, cfg, resume=resume, resume_update=int(ts.update), log=log)
-              if run_dir is not None else None)
+    if run_dir is not None and seeds:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        import json
+        (run_dir / POPULATION_FILE).write_text(json.dumps({"seeds": seeds, "members": [str(d) for d in dirs],
+                                                           "train_config": cfg.to_dict()}, indent=1))
+    start_update = int(jnp.ravel(ts.update)[0])
+    loggers = [runlog.RunLogger(d, c, resume=resume, resume_update=start_update, log=log) if d is not None else None
+               for d, c in zip(dirs, member_cfgs)]
     last = p.num_updates if num_updates is None else min(num_updates, p.num_updates)
-    start_update = int(ts.update)
-    history = []
+    history = [[] for _ in range(M)]
     t_first = None
     t_loop0 = time.perf_counter()
+
+    def save_all(update):
+        host = jax.device_get(ts) if seeds and any(c is not None for c in ckpt_dirs) else None
+        for i, c in enumerate(ckpt_dirs):
+            if c is not None:
+                one = jax.tree.map(lambda x: x[i], host) if seeds else ts
+                ckpt_lib.save(c, update, state_for_checkpoint(trainer, one),
+                              {**checkpoint_meta(trainer), "train_config": member_cfgs[i].to_dict()},
+                              cfg.keep_checkpoints)
+
     for u in range(start_update, last):
         ts, metrics = trainer.update_fn(ts)
         metrics = jax.device_get(metrics)
@@ -336,24 +424,26 @@ def train(cfg: TrainConfig, run_dir: str | Path | None, *, resume: bool = False,
             t_first = now
         done_updates = u + 1
         env_steps = done_updates * p.samples_per_update
-        # steps/s over the updates after the first (the first includes compilation)
+        # steps/s over the updates after the first (the first includes compilation), all members together
         timed = done_updates - start_update - 1
-        sps = timed * p.samples_per_update / (now - t_first) if timed > 0 else float("nan")
-        eta = (last - done_updates) * p.samples_per_update / sps if timed > 0 else float("nan")
-        row = {"update": done_updates, "env_steps": env_steps, "wall_s": now - t_start, "steps_per_s": sps,
-               **{k: float(v) for k, v in metrics.items()}}
-        history.append(row)
-        if logger is not None:
-            logger.write(row)
-        if progress_line and (done_updates % cfg.log_every_updates == 0 or done_updates == last):
-            log(runlog.progress_line(row, last, p.samples_per_update, eta))
-        if ckpt_dir is not None and cfg.checkpoint_every_updates and done_updates % cfg.checkpoint_every_updates == 0 \
+        sps = timed * p.samples_per_update * M / (now - t_first) if timed > 0 else float("nan")
+        eta = (last - done_updates) * p.samples_per_update * M / sps if timed > 0 else float("nan")
+        for i in range(M):
+            row = {"update": done_updates, "env_steps": env_steps, "wall_s": now - t_start, "steps_per_s": sps,
+                   **{k: float(np.ravel(v)[i]) for k, v in metrics.items()}}
+            history[i].append(row)
+            if loggers[i] is not None:
+                loggers[i].write(row)
+            if progress_line and (done_updates % cfg.log_every_updates == 0 or done_updates == last):
+                who = f"seed {seeds[i]} | " if seeds else ""
+                log(who + runlog.progress_line(row, last, p.samples_per_update, eta))
+        if cfg.checkpoint_every_updates and done_updates % cfg.checkpoint_every_updates == 0 \
                 and done_updates != last:
-            ckpt_lib.save(ckpt_dir, done_updates, state_for_checkpoint(trainer, ts), checkpoint_meta(trainer),
-                          cfg.keep_checkpoints)
-    if ckpt_dir is not None and last > start_update:
-        ckpt_lib.save(ckpt_dir, last, state_for_checkpoint(trainer, ts), checkpoint_meta(trainer), cfg.keep_checkpoints)
-    if logger is not None:
-        logger.close(total_wall_s=time.perf_counter() - t_start,
-                     first_update_s=(t_first - t_loop0) if t_first else None)
-    return trainer, ts, history
+            save_all(done_updates)
+    if last > start_update:
+        save_all(last)
+    for lg in loggers:
+        if lg is not None:
+            lg.close(total_wall_s=time.perf_counter() - t_start,
+                     first_update_s=(t_first - t_loop0) if t_first else None, members=M)
+    return trainer, ts, (history if seeds else history[0])
