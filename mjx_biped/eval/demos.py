@@ -139,12 +139,11 @@ class Demo:
     def summarise(self, traces: dict, dt_s: float, env=None) -> dict:
         """Results of the demo's traces; ``env`` (the ``BipedEnv`` the traces came from) is needed by the
         joints demo only."""
-        fn = SUMMARISERS[self.name]
-        return fn(self, traces, dt_s, env=env) if self.name == "joints" else fn(self, traces, dt_s)
+        return SUMMARISERS[self.name](self, traces, dt_s, env)
 
 
 # -------------------------------------------------------------------------------------------- summaries
-def _velocity(demo: Demo, tr, dt):
+def _velocity(demo: Demo, tr, dt, env=None):
     n, w = demo.n_steps(dt), int(round(demo.warmup_s / dt))
     v = M.mean_speed(tr["x_m"], dt, w, n)
     ok = M.survived(tr["terminated"], n)
@@ -159,7 +158,7 @@ def _velocity(demo: Demo, tr, dt):
                        "trial_survived": ok.reshape(demo.shape)}}
 
 
-def _rotation(demo: Demo, tr, dt):
+def _rotation(demo: Demo, tr, dt, env=None):
     n = demo.n_steps(dt)
     s = M.rotation_success(tr["x_m"], tr["terminated"], n)
     cell, n_cells = demo.cells_index()
@@ -171,7 +170,7 @@ def _rotation(demo: Demo, tr, dt):
                        "success_vs_angle_speed": grid.mean(axis=2)}}
 
 
-def _noisy(demo: Demo, tr, dt):
+def _noisy(demo: Demo, tr, dt, env=None):
     n = demo.n_steps(dt)
     x, term = tr["x_m"], tr["terminated"]
     s = M.goal_success(x, term, n, M.GOAL_M).reshape(demo.shape)
@@ -191,7 +190,7 @@ def _noisy(demo: Demo, tr, dt):
     return {"scalars": scalars, "arrays": arrays}
 
 
-def _tracking(demo: Demo, tr, dt):
+def _tracking(demo: Demo, tr, dt, env=None):
     w = int(round(demo.warmup_s / dt))
     win = int(round(M.TRACKING_WINDOW_S / dt))
     e = M.tracking_errors(tr["x_m"], tr["terminated"], tr["speed_cmd_mps"], dt, win, w)
@@ -219,7 +218,7 @@ WALK_MIN_SUCCESS = 0.90          # ... in >= 90 % of trials ...
 WALK_MAX_SPEED_ERROR_MPS = 0.15  # ... with mean |v - v*| <= 0.15 m/s
 
 
-def _walk(demo: Demo, tr, dt):
+def _walk(demo: Demo, tr, dt, env=None):
     n, w = demo.n_steps(dt), int(round(demo.warmup_s / dt))
     x, term = tr["x_m"], tr["terminated"]
     ok = M.goal_success(x, term, n, WALK_GOAL_M)
@@ -257,7 +256,7 @@ def walk_verdict(walk_scalars: dict, joints_scalars: dict | None, env_overrides:
     return out
 
 
-def _videos(demo: Demo, tr, dt):
+def _videos(demo: Demo, tr, dt, env=None):
     return {"scalars": {}, "arrays": {"qpos": tr["qpos"], "fall_step": M.fall_step(tr["terminated"])}}
 
 

@@ -19,6 +19,7 @@ Python only runs between updates (logging, checkpoints); nothing Python runs ins
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import time
 from pathlib import Path
@@ -268,21 +269,17 @@ def build(cfg: TrainConfig, devices=None, env=None, members: int = 1) -> Trainer
                          carry=carry, key=key, update=ts.update + 1)
         return new, metrics
 
-    init_one = jax.jit(jax.shard_map(init_local, mesh=mesh, in_specs=P(), out_specs=_specs(), check_vma=False))
+    init_fn = jax.jit(jax.shard_map(init_local, mesh=mesh, in_specs=P(), out_specs=_specs(), check_vma=False))
     if members > 1:
-        # The members' initial states are the single runs' ones, stacked: a vmapped init program hung
-        # intermittently on the CPU (XLA, 2026-12-18: about 1 run in 4, waiting on its output forever).
+        # the members' initial states are the single runs' ones, stacked (a vmapped init program hung
+        # intermittently on the CPU; docs/performance.md, "Populations of seeds")
+        init_one = init_fn
+        init_fn = lambda keys: stack_members([init_one(k) for k in keys], mesh, spec)
         update_local = jax.vmap(update_local)
-        init_fn = None
-    else:
-        init_fn = init_one
     update_fn = jax.jit(jax.shard_map(update_local, mesh=mesh, in_specs=(spec,), out_specs=(spec, P()),
                                       check_vma=False),
                         donate_argnums=0)
-    tr = Trainer(cfg, env_w, raw_env, nets, optimizer, mesh, spec, init_fn, update_fn, int(members))
-    if members > 1:
-        tr.init_fn = lambda keys: stack_members([init_one(k) for k in keys], tr)
-    return tr
+    return Trainer(cfg, env_w, raw_env, nets, optimizer, mesh, spec, init_fn, update_fn, int(members))
 
 
 def initial_state(trainer: Trainer, seed: int | None = None, seeds=None) -> TrainState:
@@ -302,12 +299,12 @@ def member(ts: TrainState, i: int) -> TrainState:
     return jax.tree.map(lambda x: x[i], jax.device_get(ts))
 
 
-def stack_members(states, trainer: Trainer) -> TrainState:
-    """A population state from single-run states (initial or restored), placed by the population's shardings."""
+def stack_members(states, mesh: Mesh, spec: TrainState) -> TrainState:
+    """A population state from single-run states (initial or restored), placed by the population's ``spec``."""
     stacked = jax.tree.map(lambda *xs: jnp.stack(xs), *states)
 
     def place(field):
-        sharding = NamedSharding(trainer.mesh, getattr(trainer.state_spec, field))
+        sharding = NamedSharding(mesh, getattr(spec, field))
         return jax.tree.map(lambda x: jax.device_put(x, sharding), getattr(stacked, field))
     return TrainState(**{f.name: place(f.name) for f in dataclasses.fields(TrainState)})
 
@@ -341,7 +338,6 @@ def member_dirs(run_dir: Path, seeds) -> list[Path]:
 
 def read_population(run_dir) -> list[int] | None:
     """The seeds of the population whose run directory this is, or None for a single run."""
-    import json
     path = Path(run_dir) / POPULATION_FILE
     return [int(s) for s in json.loads(path.read_text())["seeds"]] if path.is_file() else None
 
@@ -388,7 +384,7 @@ def train(cfg: TrainConfig, run_dir: str | Path | None, *, resume: bool = False,
             steps.append(step)
         if len(set(steps)) != 1:
             raise ValueError(f"--resume: the members' latest checkpoints are of different updates {steps}")
-        new = stack_members(restored, trainer) if seeds else restored[0]
+        new = stack_members(restored, trainer.mesh, trainer.state_spec) if seeds else restored[0]
         if not cfg.checkpoint_env_state:
             new = new.replace(env_state=ts.env_state, carry=ts.carry)
         ts = new
@@ -396,7 +392,6 @@ def train(cfg: TrainConfig, run_dir: str | Path | None, *, resume: bool = False,
 
     if run_dir is not None and seeds:
         run_dir.mkdir(parents=True, exist_ok=True)
-        import json
         (run_dir / POPULATION_FILE).write_text(json.dumps({"seeds": seeds, "members": [str(d) for d in dirs],
                                                            "train_config": cfg.to_dict()}, indent=1))
     start_update = int(jnp.ravel(ts.update)[0])
