@@ -11,9 +11,12 @@ gpu-paper on a GPU and cpu-smoke otherwise.
 Every run directory gets config.json, run.json (config, seed, package versions, devices, git commit),
 metrics.csv, TensorBoard events under tb/, and orbax checkpoints under checkpoints/.
 ``--resume RUN_DIR`` continues a run from its latest checkpoint with its saved config.
-``--seeds 0 1 2`` trains one configuration for several seeds as one program (a population,
-``mjx_biped.ppo.trainer``): member k's run directory is ``RUN_DIR/seed<k>`` (a single run's layout, exportable
-and resumable alone), ``RUN_DIR/population.json`` lists them, and ``--resume RUN_DIR`` resumes them all.
+``--config config1 decay025 norsi --seeds 0 1 2`` trains every (configuration, seed) as a population
+(``mjx_biped.ppo.population``): members that differ only in seed and environment numbers (reward weights, decay
+alpha, RSI, the imitation-reward and reference switches) are one program; other differences (network, torso
+actuation) make separate programs, run one after the other. Member <name> / seed k writes a single run's
+directory ``RUN_DIR/<name>/seed<k>`` (exportable alone), ``RUN_DIR/population.json`` lists them, and
+``--resume RUN_DIR`` resumes them all (but a member stopped for non-finite values).
 Multi-host: start the same command on every host with ``--distributed`` (calls
 ``jax.distributed.initialize()``; coordinator address etc. from the usual JAX environment variables).
 """
@@ -21,6 +24,7 @@ Multi-host: start the same command on every host with ``--distributed`` (calls
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime
 import sys
 from pathlib import Path
@@ -31,7 +35,8 @@ def parse_args(argv=None):
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--config", default=None, help=f"one of: {', '.join(CONFIGS)} (default config1)")
+    ap.add_argument("--config", default=None, nargs="+",
+                    help=f"one or more of: {', '.join(CONFIGS)} (default config1; several: a population)")
     ap.add_argument("--preset", default=None, help=f"auto (default), {', '.join(SIZE_PRESETS)}")
     ap.add_argument("--env", default=None, help="biped (default) or toy (a small test environment)")
     ap.add_argument("--num-envs", type=int)
@@ -41,7 +46,7 @@ def parse_args(argv=None):
     ap.add_argument("--total-steps", type=int, help="total environment steps (the paper: 15 000 000)")
     ap.add_argument("--episode-length", type=int, help="control steps before truncation (default: the env's)")
     ap.add_argument("--seed", type=int)
-    ap.add_argument("--seeds", type=int, nargs="+", help="train these seeds as one population (one program)")
+    ap.add_argument("--seeds", type=int, nargs="+", help="train these seeds (of every --config) as a population")
     ap.add_argument("--init-std", type=float, help="initial action std (default 1.0, SB3's log_std_init 0)")
     ap.add_argument("--action-distribution", help="clipped_normal (default, SB3's) or tanh_normal (brax's)")
     ap.add_argument("--env-override", action="append", default=[], metavar="FIELD=VALUE",
@@ -58,8 +63,9 @@ def parse_args(argv=None):
     return ap, ap.parse_args(argv)
 
 
-def build_config(args, backend: str):
-    """TrainConfig from the flags (pure Python). Raises ConfigError / ValueError on bad input."""
+def build_config(args, backend: str, name: str | None = None):
+    """TrainConfig of configuration ``name`` (default: the first --config) from the flags (pure Python).
+    Raises ConfigError / ValueError on bad input."""
     from mjx_biped.ppo import configs
 
     preset = args.preset or "auto"
@@ -74,7 +80,7 @@ def build_config(args, backend: str):
     net = {k: v for k, v in dict(init_std=args.init_std, action_distribution=args.action_distribution).items()
            if v is not None}
     env_over = dict(configs.parse_env_override(x) for x in args.env_override)
-    cfg = configs.make_config(args.config or "config1", preset=preset, env=args.env or "biped",
+    cfg = configs.make_config(name or (args.config or ["config1"])[0], preset=preset, env=args.env or "biped",
                               env_overrides=env_over, ppo_overrides=ppo, network_overrides=net, **run)
     return cfg, preset
 
@@ -93,7 +99,7 @@ def main(argv=None) -> int:
     import jax
     if args.distributed:
         jax.distributed.initialize()
-    from mjx_biped.ppo import runlog, trainer
+    from mjx_biped.ppo import population, runlog, trainer
 
     try:
         if args.compile_cache:   # before anything compiles
@@ -109,46 +115,67 @@ def main(argv=None) -> int:
                 raise configs.ConfigError(f"--resume continues the saved config; these flags cannot change it: "
                                           f"{' '.join(given)}")
             run_dir = Path(args.resume)
-            seeds = trainer.read_population(run_dir)
-            cfg = configs.TrainConfig.from_dict(runlog.read_config(
-                trainer.member_dirs(run_dir, seeds)[0] if seeds else run_dir))
+            dirs = population.read(run_dir) or [run_dir]
+            for d in dirs:
+                if population.is_stopped(d):
+                    print(f"{d}: stopped for non-finite values ({population.STOPPED_FILE}); not resumed")
+            cfgs = [configs.TrainConfig.from_dict(runlog.read_config(d)) for d in dirs if not population.is_stopped(d)]
             if args.log_every is not None:
-                import dataclasses
-                cfg = dataclasses.replace(cfg, log_every_updates=args.log_every)
+                cfgs = [dataclasses.replace(c, log_every_updates=args.log_every) for c in cfgs]
             preset = "resumed"
         else:
-            cfg, preset = build_config(args, jax.default_backend())
-            seeds = args.seeds
-            if seeds and args.seed is not None:
+            names = args.config or ["config1"]
+            cfgs, preset = [], None
+            for name in dict.fromkeys(names):
+                c, preset = build_config(args, jax.default_backend(), name)
+                cfgs.append(c)
+            if args.seeds and args.seed is not None:
                 raise configs.ConfigError("give --seed or --seeds, not both")
-            if seeds and len(seeds) == 1:                  # a population of one is the single run of that seed
-                import dataclasses
-                cfg, seeds = dataclasses.replace(cfg, seed=seeds[0]), None
+            if args.seeds:
+                if len(set(args.seeds)) != len(args.seeds):
+                    raise configs.ConfigError(f"--seeds {args.seeds} repeat a seed")
+                cfgs = [dataclasses.replace(c, seed=s) for c in cfgs for s in args.seeds]
+            stamp = f"{datetime.datetime.now(datetime.timezone.utc):%Y%m%dT%H%M%SZ}"
             run_dir = Path(args.run_dir) if args.run_dir else Path("runs") / (
-                f"{cfg.name}-{preset}-{datetime.datetime.now(datetime.timezone.utc):%Y%m%dT%H%M%SZ}")
-        configs.validate(cfg, len(jax.devices()))
-        trainer.check_env_overrides(cfg)
+                f"{cfgs[0].name if len(names) == 1 else 'population'}-{preset}-{stamp}")
+        for c in cfgs:
+            configs.validate(c, len(jax.devices()))
+            trainer.check_env_overrides(c)
         if args.max_updates is not None and args.max_updates < 1:
             raise configs.ConfigError("--max-updates must be >= 1")
     except (configs.ConfigError, ValueError, FileNotFoundError) as e:
         print(f"train.py: error: {e}", file=sys.stderr)
         return 2
+    # one configuration at one seed is a single run (run_dir is its directory); anything else a population
+    is_population = len(cfgs) > 1 or population.read(run_dir) is not None
+    groups = population.groups(cfgs) if is_population else [cfgs]
+    if is_population and not args.resume:
+        population.record(run_dir, cfgs)
 
-    p = cfg.ppo
-    print(f"{cfg.name} ({configs.CONFIGS[cfg.name][2]}), preset {preset}, env {cfg.env} {cfg.env_overrides}")
-    print(f"{p.num_envs} envs x {p.unroll_length} steps = {p.samples_per_update} samples/update, "
-          f"{p.num_updates} updates for {p.total_env_steps:,} steps; minibatch {p.minibatch_size} "
-          f"({p.samples_per_update // p.minibatch_size} per epoch x {p.num_epochs} epochs); "
-          f"devices {[str(d) for d in jax.devices()]}; run dir {run_dir}"
-          + (f"; population of seeds {seeds}" if seeds and len(seeds) > 1 else ""))
-    try:
-        trainer.train(cfg, run_dir, resume=bool(args.resume), num_updates=args.max_updates, seeds=seeds)
-    except configs.ConfigError as e:
-        print(f"train.py: error: {e}", file=sys.stderr)
-        return 2
     from mjx_biped.ppo.curves import plot_curves
-    dirs = trainer.member_dirs(run_dir, seeds) if seeds and len(seeds) > 1 else [run_dir]
-    print("done: " + "; ".join(f"{d} (training curve {plot_curves(d)})" for d in dirs))
+    done = []
+    for k, group in enumerate(groups):
+        cfg = group[0]
+        p = cfg.ppo
+        for name in dict.fromkeys(c.name for c in group):
+            c = next(c for c in group if c.name == name)
+            print(f"{name} ({configs.CONFIGS[name][2]}), preset {preset}, env {c.env} {c.env_overrides}")
+        print(f"{p.num_envs} envs x {p.unroll_length} steps = {p.samples_per_update} samples/update, "
+              f"{p.num_updates} updates for {p.total_env_steps:,} steps; minibatch {p.minibatch_size} "
+              f"({p.samples_per_update // p.minibatch_size} per epoch x {p.num_epochs} epochs); "
+              f"devices {[str(d) for d in jax.devices()]}; run dir {run_dir}"
+              + (f"; population program {k + 1} of {len(groups)}: {len(group)} members "
+                 f"{[population.member_name(c) for c in group]}" if is_population else ""))
+        # a program of one member trains as a single run, in its member directory
+        where = population.member_dir(run_dir, cfg) if is_population and len(group) == 1 else run_dir
+        try:
+            trainer.train(group if len(group) > 1 else cfg, where, resume=bool(args.resume),
+                          num_updates=args.max_updates)
+        except configs.ConfigError as e:
+            print(f"train.py: error: {e}", file=sys.stderr)
+            return 2
+        done += [population.member_dir(run_dir, c) for c in group] if is_population else [run_dir]
+    print("done: " + "; ".join(f"{d} (training curve {plot_curves(d)})" for d in done))
     return 0
 
 

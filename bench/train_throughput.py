@@ -5,6 +5,7 @@
     python bench/train_throughput.py --env toy --preset cpu-smoke --num-envs 256        # CPU, quick
     python bench/train_throughput.py --env-override cholesky=unrolled --env-override linesearch=while
     python bench/train_throughput.py --population 6                    # + 6 seeds as one program, side by side
+    python bench/train_throughput.py --population 6 --population-configs config1 decay025 decay05 norsi ppo_baseline
 
 Prints, for the device it runs on:
   env only  : the wrapped, vmapped environment stepped with uniform random actions in [-1, 1] inside one
@@ -16,13 +17,15 @@ Prints, for the device it runs on:
               and steps/s over the updates after the first; "process" adds the Python start before main();
   and training steps/s as a fraction of env-only steps/s;
   population (``--population N``): the same training for seeds 0..N-1 as one program (``train.py --seeds``),
-              its wall time including build and compilation beside the single run's, the work per wall
+              or N members cycling over ``--population-configs`` (configurations that differ in environment
+              numbers only, one program; seeds 0, 1, ... per configuration), its wall time including build and compilation beside the single run's, the work per wall
               second relative to the single run, and the device's peak memory after each (GPU only).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -89,6 +92,8 @@ def main(argv=None):
     ap.add_argument("--env-seconds", type=float, default=10.0, help="how long to time env-only stepping")
     ap.add_argument("--population", type=int, default=0, metavar="N",
                     help="also train N seeds as one population and print it beside the single run")
+    ap.add_argument("--population-configs", nargs="+", metavar="NAME",
+                    help="the population's members cycle over these configurations (default: --config's seeds)")
     ap.add_argument("--json", help="also write the numbers to this file")
     args = ap.parse_args(argv)
 
@@ -143,7 +148,12 @@ def main(argv=None):
                env_steps_per_s=env_r["steps_per_s"], env_compile_s=env_r["compile_s"],
                ratio=rate_train / env_r["steps_per_s"])
     if args.population > 1:
-        res["population"] = population_run(cfg, args.population, train_wall, res)
+        names = args.population_configs or [cfg.name]
+        members = [dataclasses.replace(configs.make_config(
+            names[i % len(names)], preset=args.preset, env=args.env, checkpoint_every_updates=0,
+            log_every_updates=10**9, ppo_overrides=over, env_overrides=env_over), seed=i // len(names))
+            for i in range(args.population)]
+        res["population"] = population_run(members, train_wall, res)
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=2))
     return res
@@ -155,14 +165,15 @@ def peak_memory_bytes():
     return stats.get("peak_bytes_in_use")
 
 
-def population_run(cfg, members: int, single_wall_s: float, single: dict) -> dict:
-    """Train seeds 0..members-1 as one program; print its wall time beside the single run's."""
-    from mjx_biped.ppo import trainer
+def population_run(cfgs, single_wall_s: float, single: dict) -> dict:
+    """Train the member configs as one program; print its wall time beside the single run's."""
+    from mjx_biped.ppo import population, trainer
+    members = len(cfgs)
     mem_single = peak_memory_bytes()
     t0 = time.perf_counter()
-    tr = trainer.build(cfg, members=members)
-    _, _, hist = trainer.train(cfg, None, progress_line=False, trainer=tr, seeds=list(range(members)))
+    _, _, hist = trainer.train(cfgs, None, progress_line=False)
     wall = time.perf_counter() - t0
+    names = [population.member_name(c) for c in cfgs]
     mem_pop = peak_memory_bytes()
     rate = hist[0][-1]["steps_per_s"]
     gain = members * single_wall_s / wall
@@ -172,10 +183,10 @@ def population_run(cfg, members: int, single_wall_s: float, single: dict) -> dic
     print(f"{'wall s (build + compile)':28s}{single_wall_s:16.1f}{wall:16.1f}")
     print(f"{'steps/s, all members':28s}{single['train_steps_per_s']:16,.0f}{rate:16,.0f}")
     print(f"{'peak device memory':28s}{gib(mem_single):>16s}{gib(mem_pop):>16s}")
-    rewards = ", ".join(f"{h[-1]['episode/reward']:.1f}" for h in hist)
+    rewards = ", ".join(f"{n} {h[-1]['episode/reward']:.1f}" for n, h in zip(names, hist))
     print(f"population: {members} members in {wall / single_wall_s:.2f} x the wall time of one "
           f"= {gain:.2f} x the work per wall second (final episode rewards {rewards})")
-    return dict(members=members, wall_s=wall, steps_per_s=rate, work_per_second_vs_single=gain,
+    return dict(members=members, member_names=names, wall_s=wall, steps_per_s=rate, work_per_second_vs_single=gain,
                 peak_bytes_single=mem_single, peak_bytes_population=mem_pop,
                 final_episode_rewards=[h[-1]["episode/reward"] for h in hist])
 

@@ -5,8 +5,9 @@
 #   bash scripts/gpu_session.sh train CONFIG [ARGS...]    # train.py --preset $PRESET (default gpu-paper) for CONFIG, export
 #                                                         # its policy-only checkpoint, walk test, all in
 #                                                         # $OUT/train_$TAG.tgz (TAG defaults to CONFIG);
-#                                                         # with --seeds A B ... a population: every member
-#                                                         # exported, no walk test
+#                                                         # CONFIG a comma-separated list (config1,norsi) or
+#                                                         # --seeds A B ...: a population, every member
+#                                                         # exported to $TAG/<name>/seed<k>, no walk test
 #   bash scripts/gpu_session.sh bench-train [CONFIG]      # bench/train_throughput.py (15 M steps, env rate beside)
 #   bash scripts/gpu_session.sh best                      # the TAG of this call's runs whose walk test did best
 #   bash scripts/gpu_session.sh sweep 'TAG CONFIG ARGS' ... # one `train` run per quoted spec (TAG, the
@@ -84,7 +85,7 @@ case "$mode" in
     ;;
   train)
     config=${1:-config1}; shift || true
-    tag=${TAG:-$config}   # names the outputs, so several runs of one configuration can share a call
+    tag=${TAG:-${config//,/_}}   # names the outputs, so several runs of one configuration can share a call
     # the run lives in /tmp/runs (kept while the machine stays warm): a run cut by TRAIN_TIMEOUT is resumed
     # from its latest checkpoint by the same command in the next call
     run="/tmp/runs/$tag"
@@ -92,13 +93,15 @@ case "$mode" in
       targs=(--resume "$run"); echo "resuming $run"
     else
       seed=(--seed 0); [[ " $* " == *" --seeds "* ]] && seed=()   # a population names its own seeds
-      targs=(--config "$config" --preset "${PRESET:-gpu-paper}" --run-dir "$run" "${seed[@]}" --checkpoint-every 10 "$@")
+      # shellcheck disable=SC2046  # a comma-separated CONFIG is several --config names
+      targs=(--config $(tr , ' ' <<< "$config") --preset "${PRESET:-gpu-paper}" --run-dir "$run" "${seed[@]}" --checkpoint-every 10 "$@")
     fi
     ( time timeout "${TRAIN_TIMEOUT:-400}" python3 train.py "${targs[@]}" ) >> "$OUT/train_$tag.log" 2>&1
     grep -v warp "$OUT/train_$tag.log" | tail -12
-    if [ -f "$run/population.json" ]; then   # train.py --seeds: one exported policy per member, $OUT/$tag/seedK
-      for m in "$run"/seed*/; do
-        python3 -m mjx_biped.ppo.policy export "$m" "$OUT/$tag/$(basename "$m")" 2>&1 | grep -v warp | tail -1
+    if [ -f "$run/population.json" ]; then   # a population: one exported policy per member, $OUT/$tag/NAME/seedK
+      for m in "$run"/*/seed*/; do
+        name=$(basename "$(dirname "$m")")
+        python3 -m mjx_biped.ppo.policy export "$m" "$OUT/$tag/$name/$(basename "$m")" 2>&1 | grep -v warp | tail -1
       done
     else
       python3 -m mjx_biped.ppo.policy export "$run" "$OUT/$tag" 2>&1 | grep -v warp | tail -2

@@ -14,6 +14,7 @@ from mjx_biped import model as M
 from mjx_biped import terrain as T
 from mjx_biped.env import BipedEnv, EnvConfig, OBS_LAYOUT, OBS_SIZE, OBS_SLICES
 from mjx_biped.env import rewards as R
+from mjx_biped.env.config import with_member_values
 from mjx_biped.gait import reference
 
 
@@ -318,6 +319,37 @@ def test_rsi_switch_window_and_speed_profile():
     np.testing.assert_allclose(jax.vmap(off.command, (None, 0))(info, t), [0.5, 1.0, 1.5, 1.75, 2.0], rtol=1e-6)
     with pytest.raises(ValueError, match=r"speed_profile_mps.*\(3,\)"):
         off.reset(jax.random.PRNGKey(0), speed_profile_mps=jnp.ones(2))
+
+
+def test_member_values_as_arrays_give_what_the_members_own_configs_give(plane):
+    """A population's members share one program; their numbers (config.MEMBER_DATA_FIELDS) enter it as traced
+    arrays. Each member's reset (RSI switch and window, reference switch) and reward (decay alpha, imitation
+    switch, speed weight) equal those of an environment built with that member's own config."""
+    env, _, _ = plane
+    members = [dict(rsi=True, reference_in_observation=True, rsi_window_s=0.0),
+               dict(rsi=False, reference_in_observation=False, rsi_window_s=0.0),
+               dict(rsi=True, reference_in_observation=True, rsi_window_s=0.3)]
+    values = {k: jnp.asarray([m[k] for m in members]) for k in members[0]}
+    keys = jax.random.split(jax.random.PRNGKey(4), N)
+    speeds, ramps = jnp.full((N,), 1.2), jnp.zeros(N)
+    got = jax.jit(jax.vmap(lambda v: jax.vmap(env.with_member_values(v).reset)(keys, speeds, ramps)))(values)
+    for i, m in enumerate(members):
+        want = jax.jit(jax.vmap(BipedEnv(generator=GEN, **m).reset))(keys, speeds, ramps)
+        np.testing.assert_allclose(got.obs[i], want.obs, atol=1e-6)
+        np.testing.assert_allclose(got.info["phase"][i], want.info["phase"], atol=1e-7)
+    assert float(jnp.abs(got.info["phase"][1]).max()) == 0.0 and float(got.info["phase"][2].max()) < 0.3
+    terms = {k: jnp.float32(0.1 * (i + 1)) for i, k in enumerate(R.TERMS)}
+    cfgs = [dataclasses.replace(CFG, imitation_decay_alpha=a, imitation_reward=r, speed_weight=w)
+            for a, r, w in ((0.0, True, 0.6), (0.5, True, 0.6), (0.25, False, 0.3))]
+    vals = {k: jnp.asarray([getattr(c, k) for c in cfgs]) for k in ("imitation_decay_alpha", "imitation_reward",
+                                                                    "speed_weight")}
+    def reward(cfg):
+        return R.total(terms, jnp.float32(0.4), jnp.bool_(False), cfg), R.speed(1.0, 1.4, cfg)
+    got_r = jax.vmap(lambda v: reward(with_member_values(CFG, v)))(vals)
+    for i, c in enumerate(cfgs):
+        np.testing.assert_allclose([got_r[0][i], got_r[1][i]], reward(c), rtol=1e-6)
+    with pytest.raises(ValueError, match="torso_actuation.*not member data"):
+        env.with_member_values({"torso_actuation": "none"})
 
 
 def test_256_envs_20_steps_no_nan_torso_none():

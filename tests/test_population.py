@@ -1,6 +1,8 @@
-"""A population of seeds trained as one program: member k trains as the single run of seed k, each member's
-run directory is a single run's, and a whole population resumes from its members' checkpoints.
-(Toy environment, small networks; one population trainer is compiled and shared by the tests.)"""
+"""Populations trained as one program: a member (configuration, seed) trains as the single run of its
+configuration and seed - members of one configuration at several seeds, and members of configurations that differ
+only in environment numbers (decay alpha, RSI, the imitation reward); each member's run directory is a single
+run's; a whole population resumes; a member whose values become non-finite stops alone.
+(Toy environment, small networks; the population trainers are compiled once and shared by the tests.)"""
 
 from __future__ import annotations
 
@@ -11,15 +13,15 @@ import jax
 import numpy as np
 import pytest
 
-from mjx_biped.ppo import configs, trainer
+from mjx_biped.ppo import configs, population, trainer
 from mjx_biped.ppo.configs import make_config
 
 SEEDS = (3, 7)
 
 
-def small_cfg():
+def small_cfg(name="config1"):
     return dataclasses.replace(make_config(
-        "config1", env="toy", network_overrides=dict(policy_hidden=(32, 32), value_hidden=(32, 32)),
+        name, env="toy", network_overrides=dict(policy_hidden=(32, 32), value_hidden=(32, 32)),
         ppo_overrides=dict(total_env_steps=16 * 8 * 6, num_envs=16, unroll_length=8, minibatch_size=32,
                            num_epochs=2)), checkpoint_every_updates=0)
 
@@ -52,13 +54,14 @@ def test_a_member_trains_as_the_single_run_of_its_seed(pop, tmp_path):
     assert np.abs(a - b).max() > 1e-3
     # each member's directory is a single run's: config with its seed, metrics, checkpoint
     for seed in SEEDS:
-        d = tmp_path / "pop" / f"seed{seed}"
+        d = tmp_path / "pop" / "config1" / f"seed{seed}"
         assert configs.TrainConfig.from_dict(json.loads((d / "config.json").read_text())).seed == seed
         rows = (d / "metrics.csv").read_text().strip().splitlines()
         assert [int(r.split(",")[0]) for r in rows[1:]] == list(range(1, N + 1))
+        assert "finite" not in rows[0].split(",")          # the columns of a single run's metrics.csv
         assert (d / "checkpoints" / str(N)).is_dir()
-    assert trainer.read_population(tmp_path / "pop") == list(SEEDS)
-    assert trainer.read_population(tmp_path / "pop" / f"seed{SEEDS[0]}") is None
+    assert population.read(tmp_path / "pop") == [tmp_path / "pop" / "config1" / f"seed{s}" for s in SEEDS]
+    assert population.read(tmp_path / "pop" / "config1" / f"seed{SEEDS[0]}") is None
 
 
 def test_a_population_resumes_as_if_uninterrupted(pop, tmp_path):
@@ -70,6 +73,68 @@ def test_a_population_resumes_as_if_uninterrupted(pop, tmp_path):
     assert [h["update"] for h in hist[0]] == [3, 4]
     for a, b in zip(leaves(ts_full), leaves(ts_res)):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
+
+
+# members of four configurations that differ only in environment numbers: one program
+MIXED = (("config1", 3), ("decay05", 3), ("norsi", 7), ("ppo_baseline", 3))
+
+
+def test_configurations_that_differ_in_numbers_are_one_program_and_train_as_their_single_runs(tmp_path):
+    cfgs = [dataclasses.replace(small_cfg(n), seed=s) for n, s in MIXED]
+    assert len(population.groups(cfgs)) == 1
+    assert population.varying_fields(cfgs) == ("imitation_decay_alpha", "rsi", "imitation_reward")
+    N = 2
+    tr, ts_pop, hist_pop = trainer.train(cfgs, tmp_path, num_updates=N, progress_line=False)
+    assert tr.members == 4 and tr.varying == ("imitation_decay_alpha", "rsi", "imitation_reward")
+    for i, c in enumerate(cfgs):
+        _, ts_one, hist_one = trainer.train(c, None, num_updates=N, progress_line=False)
+        for a, b in zip(leaves(trainer.member(ts_pop, i)), leaves(ts_one)):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=2e-4, atol=2e-5)
+        for k in ("episode/reward", "total_loss", "reward_per_step"):
+            np.testing.assert_allclose([h[k] for h in hist_pop[i]], [h[k] for h in hist_one], rtol=2e-3, atol=1e-4)
+        saved = json.loads((tmp_path / c.name / f"seed{c.seed}" / "config.json").read_text())
+        assert saved["name"] == c.name and saved["env_overrides"] == c.env_overrides
+    # config1 and ppo_baseline at seed 3 start alike and then differ (only the reward differs)
+    assert np.abs(np.asarray(jax.tree.leaves(trainer.member(ts_pop, 0).params)[0])
+                  - np.asarray(jax.tree.leaves(trainer.member(ts_pop, 3).params)[0])).max() > 1e-4
+
+
+def test_other_differences_are_separate_programs():
+    base = small_cfg()
+    lstm = dataclasses.replace(small_cfg("config2"), seed=1)
+    wide = dataclasses.replace(base, ppo=dataclasses.replace(base.ppo, num_envs=32), seed=2)
+    assert [[c.seed for c in g] for g in population.groups([base, lstm, dataclasses.replace(base, seed=5), wide])] \
+        == [[0, 5], [1], [2]]
+    with pytest.raises(configs.ConfigError, match=r"differ in .*'network'.*separate programs"):
+        population.check_members([base, lstm])
+    with pytest.raises(configs.ConfigError, match="repeat"):
+        population.check_members([base, base])
+    # the biped: the torso actuation changes the action size, so it is not member data
+    world, none = make_config("config1"), make_config("config1", env_overrides={"torso_actuation": "none"})
+    assert len(population.groups([world, dataclasses.replace(make_config("decay025"), seed=1), none])) == 2
+    assert population.varying_fields([world, make_config("decay025"), make_config("norsi")]) == (
+        "imitation_decay_alpha", "rsi")
+
+
+def test_a_member_with_non_finite_values_stops_alone(pop):
+    cfg, tr = pop
+    ts = trainer.initial_state(tr, seeds=SEEDS)
+    ref, _ = tr.update_fn(trainer.initial_state(tr, seeds=SEEDS), {}, jax.numpy.ones(2, bool))
+    ref = jax.device_get(ref)
+    poisoned = jax.device_get(ts)
+    poisoned = poisoned.replace(params=jax.tree.map(lambda x: x.copy(), poisoned.params))
+    leaf = jax.tree.leaves(poisoned.params)[0]
+    leaf[1] = np.nan                                        # member 1's first parameter array
+    before = jax.device_get(poisoned)
+    new, metrics = tr.update_fn(trainer.stack_members([trainer.member(poisoned, i) for i in range(2)], tr.mesh,
+                                                      tr.state_spec), {}, jax.numpy.ones(2, bool))
+    assert list(np.asarray(metrics["finite"])) == [1.0, 0.0]
+    new = jax.device_get(new)
+    for a, b in zip(leaves(trainer.member(new, 0)), leaves(trainer.member(ref, 0))):   # member 0 goes on
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+    for a, b in zip(leaves(trainer.member(new, 1)), leaves(trainer.member(before, 1))):  # member 1 is kept
+        np.testing.assert_array_equal(a, b)
+    assert list(np.asarray(new.update)) == [1, 0]
 
 
 def test_bad_populations_are_named(pop):
@@ -92,15 +157,24 @@ def test_cli_trains_and_resumes_a_population(tmp_path, capsys):
               "--total-steps", "96"]
     assert train_cli.main([*common, "--seeds", "4", "5", "--run-dir", str(d), "--max-updates", "2"]) == 0
     out = capsys.readouterr().out
-    assert "population of seeds [4, 5]" in out and "seed 5 | update 2/2" in out
+    assert "2 members ['config1/seed4', 'config1/seed5']" in out and "config1/seed5 | update 2/2" in out
     assert train_cli.main([*common, "--seeds", "4", "5", "--seed", "1", "--run-dir", str(tmp_path / "x")]) == 2
     assert "not both" in capsys.readouterr().err
     assert train_cli.main(["--resume", str(d)]) == 0
     assert "resumed from" in capsys.readouterr().out
     for seed in (4, 5):
-        rows = (d / f"seed{seed}" / "metrics.csv").read_text().strip().splitlines()
+        rows = (d / "config1" / f"seed{seed}" / "metrics.csv").read_text().strip().splitlines()
         assert [int(r.split(",")[0]) for r in rows[1:]] == [1, 2, 3]
-        assert (d / f"seed{seed}" / "training_curve.png").is_file()
+        assert (d / "config1" / f"seed{seed}" / "training_curve.png").is_file()
+    # two configurations x one seed: one program of two members; config2 (an LSTM) a second program
+    assert train_cli.main([*common, "--config", "config1", "norsi", "config2", "--seeds", "1", "--run-dir",
+                           str(tmp_path / "mix"), "--max-updates", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "program 1 of 2: 2 members ['config1/seed1', 'norsi/seed1']" in out and "program 2 of 2: 1 members" in out
+    assert [p.relative_to(tmp_path / "mix").as_posix() for p in population.read(tmp_path / "mix")] == [
+        "config1/seed1", "norsi/seed1", "config2/seed1"]
+    for name in ("config1", "norsi", "config2"):
+        assert (tmp_path / "mix" / name / "seed1" / "checkpoints" / "1").is_dir()
     # a population of one seed is that seed's single run
     assert train_cli.main([*common, "--seeds", "9", "--run-dir", str(tmp_path / "one"), "--max-updates", "1"]) == 0
     assert json.loads((tmp_path / "one" / "config.json").read_text())["seed"] == 9

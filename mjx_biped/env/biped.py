@@ -32,6 +32,7 @@ termination), ``time_s``, ``speed_cmd_mps``, ``speed_knots_mps``, ``ramp_rad``, 
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from typing import Optional
 
@@ -47,7 +48,7 @@ from mjx_biped import mjx_solver
 from mjx_biped import terrain as terrain_lib
 from mjx_biped.env import observation as obs_lib
 from mjx_biped.env import rewards as rew
-from mjx_biped.env.config import EnvConfig
+from mjx_biped.env.config import MEMBER_DATA_FIELDS, EnvConfig, with_member_values
 from mjx_biped.gait import fourier
 from mjx_biped.gait import reference as ref_lib
 
@@ -111,6 +112,16 @@ class BipedEnv(Env):
         self._con_sphere = jnp.asarray(con_sphere)
         self._efc_rows = jnp.asarray(np.asarray(c.efc_address)[:, None] + np.arange(4)[None])  # pyramid edges
         self._ncon = ncon
+
+    def with_member_values(self, values: dict) -> "BipedEnv":
+        """This environment with the config fields in ``values`` (``config.MEMBER_DATA_FIELDS`` only) set to
+        (traced) arrays: one population member's numbers inside a program shared by members."""
+        bad = sorted(set(values) - set(MEMBER_DATA_FIELDS))
+        if bad:
+            raise ValueError(f"fields {bad} are not member data (config.MEMBER_DATA_FIELDS: {MEMBER_DATA_FIELDS})")
+        env = copy.copy(self)
+        env.config = with_member_values(self.config, values)
+        return env
 
     # ------------------------------------------------------------------ Brax Env properties
     @property
@@ -218,10 +229,9 @@ class BipedEnv(Env):
         """RSI phase (cycles): uniform over the cycle, or over the first ``rsi_window_s`` seconds of it;
         0 (right foot strike) with RSI off."""
         cfg = self.config
-        if not cfg.rsi:
-            return jnp.zeros(())
-        span = 1.0 if cfg.rsi_window_s == 0 else jnp.minimum(cfg.rsi_window_s / period_s, 1.0)
-        return jax.random.uniform(rng, ()) * span
+        window = jnp.asarray(cfg.rsi_window_s, jnp.float32)
+        span = jnp.where(window == 0, 1.0, jnp.minimum(window / period_s, 1.0))
+        return jnp.where(cfg.rsi, jax.random.uniform(rng, ()) * span, 0.0)
 
     def reset(self, rng: jax.Array, speed_mps=None, ramp_rad=None, speed_profile_mps=None, terrain_id=None,
               terrain_amplitude_m=None, phase=None, progress=None) -> State:
@@ -372,8 +382,9 @@ class BipedEnv(Env):
 
     def _observation(self, data, info, q_prev, q_ref_tuple):
         q_ref, q_ref1, q_ref10, qd_ref = q_ref_tuple
-        if not self.config.reference_in_observation:  # the no-reference ablation: same layout, zeros
-            q_ref, q_ref1, q_ref10, qd_ref = (jnp.zeros_like(x) for x in (q_ref, q_ref1, q_ref10, qd_ref))
+        # the no-reference ablation: same layout, zeros
+        keep = lambda x: jnp.where(self.config.reference_in_observation, x, 0.0)
+        q_ref, q_ref1, q_ref10, qd_ref = (keep(x) for x in (q_ref, q_ref1, q_ref10, qd_ref))
         q7, qd7 = data.qpos[model_lib.QPOS_JOINTS], data.qvel[model_lib.QPOS_JOINTS]
         return obs_lib.build(info["speed_cmd_mps"], info["ramp_rad"], data.qvel[model_lib.ROOT_X], q_prev, q7,
                              q_ref, q_ref1, q_ref10, info["action_prev"], qd7, qd_ref)

@@ -20,6 +20,7 @@ Differences between the presets (paper -> authors):
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from typing import Optional
 
@@ -213,3 +214,29 @@ class EnvConfig:
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
+
+
+# Fields that may differ between the members of one training program (a population, mjx_biped.ppo.population):
+# the environment reads them only in jnp arithmetic and selects (booleans as jnp.where), never in Python control
+# flow, shapes or in ``BipedEnv.__init__``, so a member's value can be a traced array. Everything else is static
+# configuration: members that differ in it are different programs.
+MEMBER_DATA_FIELDS = (
+    "imitation_decay_alpha", "imitation_reward", "reference_in_observation", "rsi", "rsi_window_s",
+    "imitation_pos_weights", "imitation_vel_weights", "imitation_pos_exp_scale", "imitation_vel_exp_scale",
+    "speed_weight", "speed_exp_scale", "torque_scale", "alive_reward", "alive_band_penalty", "alive_band_m",
+    "terminate_pitch_rad", "terminate_height_range_m", "termination_reward", "contact_force_threshold_n",
+    "swing_clearance_m", "double_support_gain", "swing_clearance_gain", "stance_count_gain",
+)
+
+
+def with_member_values(config, values: dict):
+    """A copy of a frozen config dataclass whose fields in ``values`` hold the given (possibly traced) arrays.
+
+    Validation is bypassed on purpose: each member's values were validated when its own config was built; this
+    copy only exists while a population's program is traced."""
+    new = copy.copy(config)
+    for name, v in values.items():
+        if not hasattr(config, name):
+            raise ValueError(f"{type(config).__name__} has no field {name!r}")
+        object.__setattr__(new, name, v)
+    return new

@@ -105,7 +105,7 @@ def total(t: dict, progress, is_terminated, cfg):
     """Weighted sum of the terms (torque enters with a minus sign); -100 assigned on termination with the
     "assigned" mode. With ``imitation_reward=False`` (the PPO baseline) the imitation terms are left out."""
     w_im, w_gait = decay_weights(progress, cfg)
-    r_im = sum(t[k] for k in IMITATION_TERMS) if cfg.imitation_reward else 0.0
+    r_im = jnp.where(cfg.imitation_reward, sum(t[k] for k in IMITATION_TERMS), 0.0)
     r_gait = t["alive"] + t["contact"] + t["speed"] - t["torque"]
     r = w_im * r_im + w_gait * r_gait
     if cfg.termination_reward_mode == "assigned":

@@ -52,11 +52,12 @@ def env_truncates_itself(env: Env) -> bool:
     return "truncation" in info
 
 
-def wrap_for_training(env: Env, episode_length: int) -> Env:
+def wrap_for_training(env: Env, episode_length: int, truncates: bool | None = None) -> Env:
     """brax's VmapWrapper + EpisodeWrapper (no auto-reset: see the module docstring); the episode length
-    (control steps) is the EpisodeWrapper's."""
+    (control steps) is the EpisodeWrapper's. ``truncates``: whether the env truncates its own episodes (default:
+    found out by tracing its reset; pass it when wrapping inside a traced function)."""
     inner = brax_wrappers.VmapWrapper(env)
-    if env_truncates_itself(env):
+    if env_truncates_itself(env) if truncates is None else truncates:
         inner = TerminationOnlyDone(inner)
     return brax_wrappers.EpisodeWrapper(inner, episode_length, action_repeat=1)
 

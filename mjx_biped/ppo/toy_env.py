@@ -11,11 +11,14 @@ ablation switches of the biped's config (``rsi``, ``imitation_reward``, ``refere
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 
 import jax
 import jax.numpy as jnp
 from brax.envs.base import Env, State
+
+from mjx_biped.env.config import with_member_values
 
 
 @dataclasses.dataclass(frozen=True)
@@ -30,10 +33,22 @@ class ToyEnvConfig:
     action_size: int = 2
 
 
+# the fields that may differ between the members of one program (as mjx_biped.env.config.MEMBER_DATA_FIELDS)
+MEMBER_DATA_FIELDS = ("imitation_decay_alpha", "rsi", "imitation_reward", "reference_in_observation")
+
+
 class ToyEnv(Env):
     def __init__(self, config: ToyEnvConfig | None = None, **overrides):
         self.config = dataclasses.replace(config or ToyEnvConfig(), **overrides)
         self.episode_length = self.config.episode_length
+
+    def with_member_values(self, values: dict) -> "ToyEnv":
+        bad = sorted(set(values) - set(MEMBER_DATA_FIELDS))
+        if bad:
+            raise ValueError(f"fields {bad} are not member data (toy_env.MEMBER_DATA_FIELDS: {MEMBER_DATA_FIELDS})")
+        env = copy.copy(self)
+        env.config = with_member_values(self.config, values)
+        return env
 
     @property
     def observation_size(self) -> int:
@@ -50,7 +65,7 @@ class ToyEnv(Env):
     def _obs(self, s, v_ref, phase, prev_a):
         x, v, th, om = s
         ref = 0.2 * jnp.sin(phase)
-        r = 1.0 if self.config.reference_in_observation else 0.0
+        r = jnp.where(self.config.reference_in_observation, 1.0, 0.0)
         return jnp.stack([v_ref / 2.0, v, th, om, r * jnp.sin(phase), r * jnp.cos(phase), r * ref,
                           prev_a[0], prev_a[-1]])
 
@@ -58,12 +73,9 @@ class ToyEnv(Env):
         k1, k2, k3, k4 = jax.random.split(rng, 4)
         lo, hi = self.config.speed_range_mps
         v_ref = jax.random.uniform(k1, (), minval=lo, maxval=hi)
-        if self.config.rsi:
-            phase = jax.random.uniform(k2, (), maxval=2 * jnp.pi)
-            th = 0.2 * jnp.sin(phase) + jax.random.uniform(k3, (), minval=-0.05, maxval=0.05)
-        else:
-            phase = jnp.float32(0.0)
-            th = jnp.float32(0.0)
+        rsi = self.config.rsi
+        phase = jnp.where(rsi, jax.random.uniform(k2, (), maxval=2 * jnp.pi), 0.0)
+        th = jnp.where(rsi, 0.2 * jnp.sin(phase) + jax.random.uniform(k3, (), minval=-0.05, maxval=0.05), 0.0)
         v = jax.random.uniform(k4, (), maxval=0.3)
         s = jnp.stack([jnp.float32(0.0), v, th, jnp.float32(0.0)])
         prev_a = jnp.zeros(self.action_size)
@@ -88,7 +100,7 @@ class ToyEnv(Env):
         p = state.info["progress"]
         w_im = 1.0 - c.imitation_decay_alpha * p
         w_gait = 1.0 + c.imitation_decay_alpha * p
-        r_im = 0.8 * jnp.exp(-5.0 * jnp.abs(th2 - ref)) * (1.0 if c.imitation_reward else 0.0)
+        r_im = 0.8 * jnp.exp(-5.0 * jnp.abs(th2 - ref)) * jnp.where(c.imitation_reward, 1.0, 0.0)
         r_alive = jnp.float32(0.5)
         speed_err = jnp.abs(v2 - state.info["v_ref"])
         r_speed = 0.6 * jnp.exp(-2.0 * speed_err)

@@ -7,11 +7,15 @@ of the early stop and the normaliser statistics are averaged / summed over devic
 parameters and optimizer state stay identical (replicated) everywhere. Written with ``jax.shard_map``, so the
 same code runs on one device, on several, and across hosts after ``jax.distributed.initialize()``.
 
-Populations (``build(..., members=M)``): M members of one configuration that differ only in their seed train
-as ONE program - the per-device update is ``vmap``ped over a leading member axis of every TrainState leaf
-(parameters, optimizer states, normalisers, environment states, keys), so member i computes what the single
-run of its seed computes (up to float round-off of the batched kernels). Each member writes the run directory a
-single run writes (``<run_dir>/seed<k>/``), so its checkpoints, exports and curves are those of a single run.
+Populations (``build(..., members=M, varying=...)``, ``mjx_biped.ppo.population``): M members that differ only
+in their seed and in environment member-data fields (reward weights, decay alpha, RSI, ...) train as ONE program -
+the per-device update is ``vmap``ped over a leading member axis of every TrainState leaf (parameters, optimizer
+states, normalisers, environment states, keys) and of the ``varying`` fields' values, which the environment
+reads as arrays; so member i computes what the single run of its configuration and seed computes (up to float
+round-off of the batched kernels). A member whose loss or parameters become non-finite keeps its last finite
+state (the update is a select per member) and is reported; the others go on. Each member writes the run
+directory a single run writes (``<run_dir>/<name>/seed<k>/``), so its checkpoints, exports and curves are those
+of a single run.
 
 Python only runs between updates (logging, checkpoints); nothing Python runs inside an update.
 """
@@ -19,7 +23,6 @@ Python only runs between updates (logging, checkpoints); nothing Python runs ins
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import time
 from pathlib import Path
@@ -101,8 +104,10 @@ class Trainer:
     mesh: Mesh
     state_spec: TrainState
     init_fn: Callable     # key -> TrainState (members > 1: keys [M, 2] -> the members' states, stacked)
-    update_fn: Callable   # TrainState -> (TrainState, metrics); members > 1: metrics [M]
+    update_fn: Callable   # TrainState -> (TrainState, metrics); members > 1: (TrainState, values, active [M])
+                          # -> (TrainState, metrics [M]), ``values`` the ``varying`` fields' arrays [M, ...]
     members: int = 1
+    varying: tuple = ()   # environment member-data fields that differ between the members
 
     @property
     def num_devices(self) -> int:
@@ -129,9 +134,10 @@ def _specs(population: bool = False) -> TrainState:
     return TrainState(params=P(), opt_state=P(), normalizer=P(), env_state=envs, carry=envs, key=P(), update=P())
 
 
-def build(cfg: TrainConfig, devices=None, env=None, members: int = 1) -> Trainer:
+def build(cfg: TrainConfig, devices=None, env=None, members: int = 1, varying=()) -> Trainer:
     """Validate (pure Python, nothing compiled), then build the env, networks and jitted functions.
-    ``members`` > 1: a population of that many members (seeds) trained as one program (module doc)."""
+    ``members`` > 1: a population of that many members trained as one program (module doc), whose
+    environment fields ``varying`` (member data) are per-member inputs of the update."""
     devices = list(devices if devices is not None else jax.devices())
     D = len(devices)
     validate(cfg, D)
@@ -142,7 +148,11 @@ def build(cfg: TrainConfig, devices=None, env=None, members: int = 1) -> Trainer
     else:
         raw_env, episode_length = env, cfg.ppo.episode_length or getattr(env, "episode_length", 1000)
     p, net_cfg = cfg.ppo, cfg.network
-    env_w = rollout_lib.wrap_for_training(raw_env, episode_length)
+    truncates = rollout_lib.env_truncates_itself(raw_env)
+    env_w = rollout_lib.wrap_for_training(raw_env, episode_length, truncates)
+    varying = tuple(varying)
+    if varying and members < 2:
+        raise ConfigError(f"varying={varying}: member data needs a population (members >= 2)")
     obs_size = int(raw_env.observation_size)
     nets = make_actor_critic(net_cfg, obs_size, int(raw_env.action_size), p.normalize_observations)
     optimizer = make_optimizer(p)
@@ -172,16 +182,19 @@ def build(cfg: TrainConfig, devices=None, env=None, members: int = 1) -> Trainer
                         update=jnp.zeros((), jnp.int32))
         return _strong(ts)
 
-    def update_local(ts: TrainState):
+    def update_local(ts: TrainState, values=None):
+        # a member's environment: the shared one with this member's data fields (traced) set
+        env_m = env_w if not values else rollout_lib.wrap_for_training(
+            raw_env.with_member_values(values), episode_length, truncates)
         dev = jax.lax.axis_index(AXIS)
         key, k_reset, k_roll, k_sgd = jax.random.split(ts.key, 4)
         local = lambda k: jax.random.fold_in(k, dev)
         local_rows = lambda x: jax.lax.dynamic_slice_in_dim(x, dev * n_local, n_local, axis=0)
-        reset_state = env_w.reset(local_rows(jax.random.split(k_reset, p.num_envs)))
+        reset_state = env_m.reset(local_rows(jax.random.split(k_reset, p.num_envs)))
         steps_before = ts.update * samples
         progress0 = schedules.progress_at(steps_before, total)
         state, carry, carry0, data, stats = rollout_lib.unroll(
-            env_w, nets, ts.normalizer, ts.params, ts.env_state, reset_state, ts.carry, k_roll,
+            env_m, nets, ts.normalizer, ts.params, ts.env_state, reset_state, ts.carry, k_roll,
             progress0, jnp.float32(p.num_envs / total), T, local_rows=local_rows, num_envs_global=p.num_envs)
         _, _, bootstrap = nets.step(ts.normalizer, ts.params, carry, state.obs, state.done)
         vs, adv = loss_lib.compute_advantages(
@@ -275,11 +288,23 @@ def build(cfg: TrainConfig, devices=None, env=None, members: int = 1) -> Trainer
         # intermittently on the CPU; docs/performance.md, "Populations of seeds")
         init_one = init_fn
         init_fn = lambda keys: stack_members([init_one(k) for k in keys], mesh, spec)
-        update_local = jax.vmap(update_local)
-    update_fn = jax.jit(jax.shard_map(update_local, mesh=mesh, in_specs=(spec,), out_specs=(spec, P()),
+        update_one = update_local
+
+        def update_member(ts, values, active):
+            new, metrics = update_one(ts, values)
+            finite = jnp.isfinite(metrics["total_loss"]) & jnp.all(jnp.stack(
+                [jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(new.params)]))
+            keep = active & finite      # a stopped or failing member keeps its state
+            new = jax.tree.map(lambda n, o: jnp.where(keep, n, o), new, ts)
+            return new, {**metrics, "finite": finite.astype(jnp.float32)}
+        update_local = jax.vmap(update_member)
+        in_specs = (spec, P(), P())
+    else:
+        in_specs = (spec,)
+    update_fn = jax.jit(jax.shard_map(update_local, mesh=mesh, in_specs=in_specs, out_specs=(spec, P()),
                                       check_vma=False),
                         donate_argnums=0)
-    return Trainer(cfg, env_w, raw_env, nets, optimizer, mesh, spec, init_fn, update_fn, int(members))
+    return Trainer(cfg, env_w, raw_env, nets, optimizer, mesh, spec, init_fn, update_fn, int(members), varying)
 
 
 def initial_state(trainer: Trainer, seed: int | None = None, seeds=None) -> TrainState:
@@ -329,53 +354,57 @@ def fmt_duration(s: float) -> str:
 
 
 # ---------------------------------------------------------------------------------------------- the loop
-POPULATION_FILE = "population.json"   # in a population's run directory: its seeds and member directories
-
-
-def member_dirs(run_dir: Path, seeds) -> list[Path]:
-    return [run_dir / f"seed{int(s)}" for s in seeds]
-
-
-def read_population(run_dir) -> list[int] | None:
-    """The seeds of the population whose run directory this is, or None for a single run."""
-    path = Path(run_dir) / POPULATION_FILE
-    return [int(s) for s in json.loads(path.read_text())["seeds"]] if path.is_file() else None
-
-
-def train(cfg: TrainConfig, run_dir: str | Path | None, *, resume: bool = False, num_updates: int | None = None,
+def train(cfg, run_dir: str | Path | None, *, resume: bool = False, num_updates: int | None = None,
           devices=None, env=None, log=print, progress_line: bool = True,
           trainer: Trainer | None = None, seeds=None) -> tuple[Trainer, TrainState, list]:
     """Train (or resume) and return (trainer, final state, metric rows).
 
+    ``cfg``: a TrainConfig, or a list of them - the members of a population (``mjx_biped.ppo.population``;
+    they must form one group). ``seeds`` (two or more): the population of ``cfg`` at these seeds.
     ``run_dir`` None: no files (tests, benchmarks). ``num_updates``: stop after that many updates in total
     (the schedules still run to ``total_env_steps``; used by the resume test and benchmarks).
-    ``trainer``: an already built Trainer for ``cfg`` up to the seed (reuses its compiled functions).
-    ``seeds`` (two or more): train them as one population (``build(members=...)``); member k's run directory is
-    ``run_dir/seed<k>``, the returned state has a leading member axis and the rows are one list per member.
+    ``trainer``: an already built Trainer for the same program (reuses its compiled functions).
+    A population's member ``<name>`` / seed k writes ``run_dir/<name>/seed<k>`` (``population.member_dir``);
+    the returned state has a leading member axis and the rows are one list per member.
     """
+    from mjx_biped.ppo import population as pop_lib
     from mjx_biped.ppo import runlog
 
     t_start = time.perf_counter()
-    seeds = [int(x) for x in seeds] if seeds is not None and len(seeds) > 1 else None
-    if seeds is not None and len(set(seeds)) != len(seeds):
-        raise ConfigError(f"seeds {seeds} repeat a seed")
-    M = len(seeds) if seeds else 1
+    if seeds is not None and len(seeds) > 1:
+        if isinstance(cfg, (list, tuple)):
+            raise ValueError("train(): give a list of members or seeds, not both")
+        cfg = [dataclasses.replace(cfg, seed=int(s)) for s in seeds]
+    cfgs = list(cfg) if isinstance(cfg, (list, tuple)) else None
+    if cfgs is not None and len(cfgs) == 1:
+        cfg, cfgs = cfgs[0], None
+    if cfgs is not None:
+        pop_lib.check_members(cfgs)
+        cfg = cfgs[0]
+        varying = pop_lib.varying_fields(cfgs)
+    else:
+        varying = ()
+    M = len(cfgs) if cfgs else 1
     if trainer is None:
-        trainer = build(cfg, devices=devices, env=env, members=M)
-    elif dataclasses.replace(trainer.cfg, seed=0) != dataclasses.replace(cfg, seed=0) or trainer.members != M:
+        trainer = build(cfg, devices=devices, env=env, members=M, varying=varying)
+    elif (pop_lib.static_part(trainer.cfg) != pop_lib.static_part(cfg) or trainer.members != M
+          or trainer.varying != varying or (M == 1 and dataclasses.replace(trainer.cfg, seed=0)
+                                            != dataclasses.replace(cfg, seed=0))):
         raise ValueError("train(): the given trainer was built for another config or population size")
     p = cfg.ppo
     run_dir = Path(run_dir) if run_dir is not None else None
-    member_cfgs = [dataclasses.replace(cfg, seed=s) for s in seeds] if seeds else [cfg]
-    dirs = ([None] * M if run_dir is None else member_dirs(run_dir, seeds) if seeds else [run_dir])
+    member_cfgs = cfgs or [cfg]
+    names = [pop_lib.member_name(c) for c in member_cfgs]
+    dirs = ([None] * M if run_dir is None else [pop_lib.member_dir(run_dir, c) for c in cfgs] if cfgs
+            else [run_dir])
     ckpt_dirs = [d / "checkpoints" if d is not None else None for d in dirs]
 
-    ts = initial_state(trainer, seed=cfg.seed, seeds=seeds)
+    ts = initial_state(trainer, seed=cfg.seed, seeds=[c.seed for c in cfgs] if cfgs else None)
     if resume:
         if any(c is None or ckpt_lib.latest_step(c) is None for c in ckpt_dirs):
             raise FileNotFoundError(f"--resume: no checkpoint under {[str(c) for c in ckpt_dirs]}")
         # the restore target needs only shapes and dtypes: host zeros shaped like one member
-        one = jax.tree.map(lambda x: np.zeros(x.shape[1:], x.dtype), ts) if seeds else ts
+        one = jax.tree.map(lambda x: np.zeros(x.shape[1:], x.dtype), ts) if cfgs else ts
         target = state_for_checkpoint(trainer, one)
         restored, steps = [], []
         for c in ckpt_dirs:
@@ -383,17 +412,19 @@ def train(cfg: TrainConfig, run_dir: str | Path | None, *, resume: bool = False,
             restored.append(r)
             steps.append(step)
         if len(set(steps)) != 1:
-            raise ValueError(f"--resume: the members' latest checkpoints are of different updates {steps}")
-        new = stack_members(restored, trainer.mesh, trainer.state_spec) if seeds else restored[0]
+            raise ValueError(f"--resume: the members' latest checkpoints are of different updates "
+                             f"{dict(zip(names, steps))}")
+        new = stack_members(restored, trainer.mesh, trainer.state_spec) if cfgs else restored[0]
         if not cfg.checkpoint_env_state:
             new = new.replace(env_state=ts.env_state, carry=ts.carry)
         ts = new
         log(f"resumed from {', '.join(str(c) for c in ckpt_dirs)} at update {steps[0]}")
 
-    if run_dir is not None and seeds:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        (run_dir / POPULATION_FILE).write_text(json.dumps({"seeds": seeds, "members": [str(d) for d in dirs],
-                                                           "train_config": cfg.to_dict()}, indent=1))
+    if run_dir is not None and cfgs:
+        pop_lib.record(run_dir, cfgs)
+    values = jax.device_put(pop_lib.member_values(cfgs, varying) if cfgs else {},
+                            NamedSharding(trainer.mesh, P()))
+    active = np.ones(M, bool)
     start_update = int(jnp.ravel(ts.update)[0])
     loggers = [runlog.RunLogger(d, c, resume=resume, resume_update=start_update, log=log) if d is not None else None
                for d, c in zip(dirs, member_cfgs)]
@@ -402,17 +433,21 @@ def train(cfg: TrainConfig, run_dir: str | Path | None, *, resume: bool = False,
     t_first = None
     t_loop0 = time.perf_counter()
 
-    def save_all(update):
-        host = jax.device_get(ts) if seeds and any(c is not None for c in ckpt_dirs) else None
-        for i, c in enumerate(ckpt_dirs):
-            if c is not None:
-                one = jax.tree.map(lambda x: x[i], host) if seeds else ts
-                ckpt_lib.save(c, update, state_for_checkpoint(trainer, one),
+    def save(which, update):
+        host = jax.device_get(ts) if cfgs and any(ckpt_dirs[i] is not None for i in which) else None
+        for i in which:
+            if ckpt_dirs[i] is not None:
+                one = jax.tree.map(lambda x: x[i], host) if cfgs else ts
+                ckpt_lib.save(ckpt_dirs[i], int(np.ravel(one.update)[0]) if cfgs else update,
+                              state_for_checkpoint(trainer, one),
                               {**checkpoint_meta(trainer), "train_config": member_cfgs[i].to_dict()},
                               cfg.keep_checkpoints)
 
     for u in range(start_update, last):
-        ts, metrics = trainer.update_fn(ts)
+        if cfgs:
+            ts, metrics = trainer.update_fn(ts, values, jnp.asarray(active))
+        else:
+            ts, metrics = trainer.update_fn(ts)
         metrics = jax.device_get(metrics)
         now = time.perf_counter()
         if t_first is None:
@@ -423,22 +458,37 @@ def train(cfg: TrainConfig, run_dir: str | Path | None, *, resume: bool = False,
         timed = done_updates - start_update - 1
         sps = timed * p.samples_per_update * M / (now - t_first) if timed > 0 else float("nan")
         eta = (last - done_updates) * p.samples_per_update * M / sps if timed > 0 else float("nan")
+        if cfgs:
+            failed = [i for i in range(M) if active[i] and not metrics["finite"][i]]
+            for i in failed:
+                active[i] = False
+                reason = f"non-finite loss or parameters in update {done_updates}"
+                log(f"member {names[i]} stopped: {reason}; its state stays at update {done_updates - 1} "
+                    f"(saved); the other members go on")
+                save([i], done_updates - 1)
+                if dirs[i] is not None:
+                    pop_lib.mark_stopped(dirs[i], done_updates - 1, reason)
+            if not active.any():
+                log("every member stopped")
+                break
         for i in range(M):
+            if not active[i]:
+                continue
             row = {"update": done_updates, "env_steps": env_steps, "wall_s": now - t_start, "steps_per_s": sps,
-                   **{k: float(np.ravel(v)[i]) for k, v in metrics.items()}}
+                   **{k: float(np.ravel(v)[i]) for k, v in metrics.items() if k != "finite"}}
             history[i].append(row)
             if loggers[i] is not None:
                 loggers[i].write(row)
             if progress_line and (done_updates % cfg.log_every_updates == 0 or done_updates == last):
-                who = f"seed {seeds[i]} | " if seeds else ""
+                who = f"{names[i]} | " if cfgs else ""
                 log(who + runlog.progress_line(row, last, p.samples_per_update, eta))
         if cfg.checkpoint_every_updates and done_updates % cfg.checkpoint_every_updates == 0 \
                 and done_updates != last:
-            save_all(done_updates)
+            save([i for i in range(M) if active[i]], done_updates)
     if last > start_update:
-        save_all(last)
+        save([i for i in range(M) if active[i]], last)
     for lg in loggers:
         if lg is not None:
             lg.close(total_wall_s=time.perf_counter() - t_start,
                      first_update_s=(t_first - t_loop0) if t_first else None, members=M)
-    return trainer, ts, (history if seeds else history[0])
+    return trainer, ts, (history if cfgs else history[0])
