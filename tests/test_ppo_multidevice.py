@@ -2,8 +2,9 @@
 
 With the whole batch as one minibatch the split over devices must not change the result: the rollout's
 randomness is drawn per environment independently of the split, gradients are averaged over devices and
-advantages normalised over the global minibatch. So 2 devices == 1 device, for the MLP and the LSTM; the
-parameters on the two devices are identical.
+advantages normalised over the global minibatch. So 2 devices == 1 device, for the MLP and the LSTM and for a
+population of two configurations (each member's environments split over the devices); the parameters on the
+two devices are identical.
 """
 
 from __future__ import annotations
@@ -46,6 +47,21 @@ SCRIPT = textwrap.dedent("""
                          loss_2=[h["total_loss"] for h in res[2]["hist"]],
                          reward_1=[h["reward_per_step"] for h in res[1]["hist"]],
                          reward_2=[h["reward_per_step"] for h in res[2]["hist"]])
+    # a population (two configurations, one program): each member's environments split over the devices
+    import dataclasses
+    small = dict(network_overrides=dict(policy_hidden=(32, 32), value_hidden=(32, 32)),
+                 ppo_overrides=dict(total_env_steps=8 * 4 * 3, num_envs=8, unroll_length=4, minibatch_size=32,
+                                    num_epochs=2))
+    members = [make_config("config1", env="toy", **small),
+               dataclasses.replace(make_config("decay05", env="toy", **small), seed=1)]
+    pop = {}
+    for nd in (1, 2):
+        tr, ts, hist = trainer.train(members, None, devices=jax.devices()[:nd], progress_line=False)
+        pop[nd] = [np.asarray(x) for x in jax.tree.leaves((ts.params, ts.normalizer.mean))]
+        if nd == 2:
+            out["population_env_shards"] = len(jax.tree.leaves(ts.env_state)[0].addressable_shards)
+            out["population_members"] = int(jax.tree.leaves(ts.params)[0].shape[0])
+    out["population_max_param_diff"] = max(float(np.max(np.abs(a - b))) for a, b in zip(pop[1], pop[2]))
     print("RESULT " + json.dumps(out))
 """)
 
@@ -58,6 +74,8 @@ def test_two_devices_equal_one_device():
     assert r.returncode == 0, r.stderr[-4000:]
     line = [l for l in r.stdout.splitlines() if l.startswith("RESULT ")][-1]
     out = json.loads(line[len("RESULT "):])
+    assert out.pop("population_env_shards") == 2 and out.pop("population_members") == 2
+    assert out.pop("population_max_param_diff") < 1e-4
     for name, o in out.items():
         assert o["replicas_equal"], name
         assert o["env_shards"] == 2, name          # environments are split over the devices
