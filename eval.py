@@ -42,6 +42,10 @@ def parse_args(argv=None):
     p.add_argument("--max-batch", type=int, default=None,
                    help="split demos into chunks of at most this many trials (default: no split)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--batch-policies", action="store_true",
+                   help="evaluate the checkpoints that share a network architecture (and whose environments differ "
+                        "only in numbers such as the reference switch) as ONE batch per pool: much less time for "
+                        "many checkpoints; each one's results equal its own evaluation up to float round-off")
     p.add_argument("--video-size", default="640x480", help="video WIDTHxHEIGHT (even, <= 640x480)")
     cli.add_pool_arguments(p)
     p.add_argument("--compile-cache", metavar="DIR",
@@ -147,14 +151,21 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     ev = suite.Evaluator(cfg)
     all_results = {}
-    for label, pol in zip(labels, policies):
-        print(f"== {label}: {pol.source}")
-        pol = _relabel(pol, label)
-        try:
-            all_results[label] = ev.evaluate(pol, out / suite.slug(label))
-        except ValueError as e:
-            print(f"error: {label}: {e}", file=sys.stderr)
-            return 1
+    relabelled = [_relabel(pol, label) for label, pol in zip(labels, policies)]
+    try:
+        if args.batch_policies:
+            groups = suite.batch_groups(relabelled)
+            print(f"== {len(relabelled)} policies in {len(groups)} batch(es): "
+                  + "; ".join(", ".join(labels[i] for i in g) for g in groups))
+            res = ev.evaluate_many(relabelled, [out / suite.slug(label) for label in labels])
+            all_results = dict(zip(labels, res))
+        else:
+            for label, pol in zip(labels, relabelled):
+                print(f"== {label}: {pol.source}")
+                all_results[label] = ev.evaluate(pol, out / suite.slug(label))
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
     md, csv_path = report.write_table1(all_results, out)
     figs = report.write_figures(all_results, out / "figures")
     print(f"wrote {md}, {csv_path}, {len(figs)} figures in {out / 'figures'}")

@@ -392,6 +392,32 @@ def test_merged_pool_shrinks_and_matches_the_refilled_slots(evaluated):
     np.testing.assert_allclose(tr["rotation"]["speed_cmd_mps"][:, -1], group[1].cell_values()["speed_mps"], atol=1e-6)
 
 
+def test_many_policies_in_one_batch_give_each_its_own_results(evaluated):
+    """Three policies - the fixture's checkpoint, another seed, and a no-reference policy (its environment
+    differs only in member-data fields: reference switch, imitation reward) - evaluated as ONE batch per pool
+    give each the results of its own evaluation; an LSTM policy is put in a batch of its own."""
+    import dataclasses
+    from mjx_biped.eval import policy as P
+    from mjx_biped.eval import suite
+    pols = [evaluated["pol"], P.untrained("config1", seed=5), P.untrained("noref", seed=1)]
+    assert suite.batch_groups(pols + [P.untrained("config2", seed=0)]) == [[0, 1, 2], [3]]
+    ev = suite.Evaluator(suite.EvalConfig(demos=("velocity",), merge_table="off", **TINY), log=lambda *a: None)
+    ev.demos = [dataclasses.replace(d, duration_s=1.0, warmup_s=0.3) for d in ev.demos]
+    many = ev.evaluate_many(pols)
+    assert many[0]["_meta"]["pools"]["velocity"]["policies"] == 3
+    assert many[2]["_meta"]["env_configs"]["plane"]["reference_in_observation"] is False
+    for pol, got in zip(pols, many):
+        want = ev.evaluate(pol)
+        assert want["_meta"]["pools"]["velocity"]["policies"] == 1
+        a, b = got["velocity"]["arrays"], want["velocity"]["arrays"]
+        np.testing.assert_allclose(a["trial_speed_mps"], b["trial_speed_mps"], atol=1e-4)
+        for k, v in want["velocity"]["scalars"].items():
+            assert got["velocity"]["scalars"][k] == pytest.approx(v, abs=1e-4, nan_ok=True), (pol.label, k)
+    # the policies differ (so the comparison above could fail): their speeds are not all equal
+    assert np.abs(many[0]["velocity"]["arrays"]["trial_speed_mps"]
+                  - many[2]["velocity"]["arrays"]["trial_speed_mps"]).max() > 1e-3
+
+
 def test_shrink_ladder_and_pools():
     from mjx_biped.eval import suite
     from mjx_biped.eval.rollout import shrink_ladder

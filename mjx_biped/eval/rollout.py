@@ -5,6 +5,14 @@
   segment(params, normalizer, state, carry, first[B]) -> (state, carry, records[S, B])  (lax.scan over S steps)
 Policy parameters are arguments (not constants), so checkpoints of one architecture share the compiled code.
 
+Several policies in one pool (``run_many(demos, [policy, ...], values=...)``): checkpoints of one architecture
+whose environments differ at most in member-data fields (``mjx_biped.env.config.MEMBER_DATA_FIELDS``, e.g. the
+reference switch of ``noref``, RSI of ``norsi``) run as one batch: every (policy, trial) is a trial of the pool,
+a slot's policy index picks its parameters (every policy's action is computed for every slot and the slot's
+one selected: a small MLP costs little beside the physics) and its environment numbers (``values``, per
+policy). Trial i of a policy starts from the key it has alone, so each policy's traces are those of evaluating
+it alone, up to the batch-size round-off noted below.
+
 ``run_many(demos, ...)`` runs the N trials of one or several demos on this environment (each trial with its
 demo's horizon and stop rule) through one pool of B slots (B = N unless ``batch`` or ``max_batch`` says
 otherwise; all demos on one environment may share one B, hence one compilation); ``run(demo)`` is the case of
@@ -58,7 +66,7 @@ SHRINK_FACTOR = 1.5             # idle slots cost ~2.5-3.5 us each per step; eac
 
 
 class Rollout:
-    def __init__(self, env, policy, segment_steps: int = SEGMENT_STEPS):
+    def __init__(self, env, policy, segment_steps: int = SEGMENT_STEPS, varying=()):
         if segment_steps < 1:
             raise ValueError(f"segment_steps={segment_steps} must be >= 1")
         if env.action_size != policy.nets.action_size:
@@ -70,15 +78,22 @@ class Rollout:
         self.env = env
         self.segment_steps = int(segment_steps)
         self.arch_key = policy.arch_key
+        self.varying = tuple(varying)      # environment fields that may differ between a pool's policies
         scan = policy_scan(env, policy, self.segment_steps, record)
+        scan_many = policy_scan_many(env, policy, self.segment_steps, record)
 
-        def reset(keys, speed_profile, ramp, terrain_id, amplitude):
-            return jax.vmap(lambda k, s, r, t, a: env.reset(k, speed_profile_mps=s, ramp_rad=r, terrain_id=t,
-                                                            terrain_amplitude_m=a))(
-                keys, speed_profile, ramp, terrain_id, amplitude)
+        def reset(keys, speed_profile, ramp, terrain_id, amplitude, values):
+            # values: the slots' environment numbers ({} with one policy)
+            return jax.vmap(lambda k, s, r, t, a, v: (env.with_member_values(v) if v else env).reset(
+                k, speed_profile_mps=s, ramp_rad=r, terrain_id=t, terrain_amplitude_m=a))(
+                keys, speed_profile, ramp, terrain_id, amplitude, values)
 
         def segment(params, norm, state, carry, first):
             (state, carry, _), recs = scan(params, norm, state, carry, first)
+            return state, carry, recs
+
+        def segment_many(params, norm, values, pol, state, carry, first):
+            (state, carry, _), recs = scan_many(params, norm, values, pol, state, carry, first)
             return state, carry, recs
 
         def select(mask, new, old):
@@ -87,10 +102,12 @@ class Rollout:
 
         self._reset = jax.jit(reset)
         self._segment = jax.jit(segment)
+        self._segment_many = jax.jit(segment_many)
         self._select = jax.jit(select)
         self._take = jax.jit(lambda tree, idx: jax.tree.map(lambda a: a[idx], tree))
         self._initial_carry = policy.nets.initial_carry
-        self._compiled = {}       # batch size -> Future of its compiled segment; (from, to) -> of the gather
+        self._compiled = {}       # ("segment", batch size, policies) -> Future of its compiled segment;
+                                  # (from size, to size) -> of the gather
         self._executor = None
 
     def compatible(self, policy) -> bool:
@@ -101,17 +118,23 @@ class Rollout:
         """Shapes and dtypes of (state, carry) gathered to ``b`` slots (what ``_take`` would return)."""
         return jax.eval_shape(self._take, (state, carry), jax.ShapeDtypeStruct((b,), jnp.int32))
 
-    def _compile_async(self, policy, like, ladder):
+    def _compile_async(self, pargs, like, ladder):
         """Start compiling, on background threads, the segment for each batch size of ``ladder`` and the
         gather from each size to the next (XLA compiles without holding the GIL, so the compilations overlap
-        each other and the running batch). ``like`` = (state, carry) of any batch size, for shapes."""
+        each other and the running batch). ``pargs``: the policy arguments (``_policy_args``);
+        ``like`` = (state, carry) of any batch size, for shapes."""
         for i, b in enumerate(ladder):
             tree = self._abstract(*like, b)
-            if b not in self._compiled:
+            key = ("segment", b, _n_policies(pargs))
+            if key not in self._compiled:
                 first = jax.ShapeDtypeStruct((b,), jnp.float32)
-                self._compiled[b] = self._pool().submit(
-                    lambda tree=tree, first=first: self._segment.lower(
-                        policy.params, policy.normalizer, *tree, first).compile())
+                if len(pargs) == 2:
+                    lower = lambda tree=tree, first=first: self._segment.lower(*pargs, *tree, first).compile()
+                else:
+                    pol = jax.ShapeDtypeStruct((b,), jnp.int32)
+                    lower = lambda tree=tree, first=first, pol=pol: self._segment_many.lower(
+                        *pargs[:3], pol, *tree, first).compile()
+                self._compiled[key] = self._pool().submit(lower)
             if i + 1 < len(ladder) and (b, ladder[i + 1]) not in self._compiled:
                 idx = jax.ShapeDtypeStruct((ladder[i + 1],), jnp.int32)
                 self._compiled[b, ladder[i + 1]] = self._pool().submit(
@@ -122,11 +145,14 @@ class Rollout:
             self._executor = ThreadPoolExecutor(max_workers=COMPILE_THREADS, thread_name_prefix="compile")
         return self._executor
 
-    def _run_segment(self, policy, state, carry, first):
+    def _run_segment(self, pargs, slot_pol, state, carry, first):
         b = int(first.shape[0])
-        if b not in self._compiled:
-            self._compile_async(policy, (state, carry), (b,))
-        return self._compiled[b].result()(policy.params, policy.normalizer, state, carry, first)
+        key = ("segment", b, _n_policies(pargs))
+        if key not in self._compiled:
+            self._compile_async(pargs, (state, carry), (b,))
+        if len(pargs) == 2:
+            return self._compiled[key].result()(*pargs, state, carry, first)
+        return self._compiled[key].result()(*pargs[:3], jnp.asarray(slot_pol, jnp.int32), state, carry, first)
 
     # ------------------------------------------------------------------ running demos
     def run(self, demo, policy, **kw) -> dict:
@@ -135,7 +161,7 @@ class Rollout:
 
     def run_many(self, demos, policy, *, seed: int = 0, batch: int | None = None, max_batch: int | None = None,
                  progress=None, early_stop: bool = True, shrink: bool = False,
-                 min_batch: int = SHRINK_MIN_BATCH) -> dict:
+                 min_batch: int = SHRINK_MIN_BATCH, values: dict | None = None):
         """All trials of ``demos`` (one or several demos on this environment, each with its own horizon and
         stop rule) through one pool of ``B`` slots (see the module doc); trial i of a demo starts from
         ``fold_in(PRNGKey(seed), i)`` whichever demos share the pool. ``B`` = the number of trials unless
@@ -149,9 +175,23 @@ class Rollout:
         the device waits), ``batch`` (the initial B), ``batches`` (every size used),
         ``segments``, ``segment_log`` (per segment: batch size, running slots, seconds from dispatch to its
         records on the host), ``env_steps`` (control steps simulated, all slots, idle ones included) and
-        ``demos`` (the names sharing the pool)."""
-        if not self.compatible(policy):
+        ``demos`` (the names sharing the pool).
+
+        ``policy`` a list of P policies (one architecture): every policy runs every trial in the one pool,
+        ``values`` ``{field: [P, ...]}`` their environments' ``varying`` fields; returns a list of P such
+        dicts, in order."""
+        many = isinstance(policy, (list, tuple))
+        policies = list(policy) if many else [policy]
+        if not policies or not all(self.compatible(p) for p in policies):
             raise ValueError("this Rollout was compiled for another network architecture")
+        values = dict(values or {})
+        if set(values) != set(self.varying if many else ()):
+            raise ValueError(f"values for {sorted(values)}, expected the Rollout's varying fields "
+                             f"{sorted(self.varying) if many else []}")
+        P = len(policies)
+        if any(np.shape(v)[0] != P for v in values.values()):
+            raise ValueError(f"values {({k: np.shape(v) for k, v in values.items()})}: expected {P} rows")
+        pargs = _policy_args(policies, values) if many else (policy.params, policy.normalizer)
         demos = list(demos)
         names = [d.name for d in demos]
         if not demos or len(set(names)) != len(names):
@@ -164,16 +204,22 @@ class Rollout:
             raise ValueError(f"demos {names} ask for unknown traces {sorted(bad)}; known: {RECORD}")
         if max_batch is not None and max_batch < 1:
             raise ValueError(f"max_batch={max_batch} must be >= 1")
-        # the pool's trials: demo j's local trial i is global trial offset[j] + i
+        # the pool's trials: policy p's trial i of demo j is global trial p * n + offset[j] + i (n = the demos'
+        # trials); "runs" (p, j) index the outputs
         steps = [d.n_steps(env.config.ctrl_dt_s) for d in demos]
         sizes = [d.size for d in demos]
-        N = int(sum(sizes))
-        t_demo = np.repeat(np.arange(len(demos)), sizes)
-        t_local = np.concatenate([np.arange(n) for n in sizes])
-        t_T = np.repeat(steps, sizes)
-        t_goal = np.repeat([d.stop_on_goal for d in demos], sizes)
+        n = int(sum(sizes))
+        N = n * P
+        t_pol = np.repeat(np.arange(P), n)
+        t_demo = np.tile(np.repeat(np.arange(len(demos)), sizes), P)
+        t_run = t_pol * len(demos) + t_demo
+        t_local = np.tile(np.concatenate([np.arange(k) for k in sizes]), P)
+        t_T = np.tile(np.repeat(steps, sizes), P)
+        t_goal = np.tile(np.repeat([d.stop_on_goal for d in demos], sizes), P)
         params = [d.reset_params(env.config.command_knots) for d in demos]
-        params = {k: np.concatenate([p[k] for p in params]) for k in RESET_KEYS}
+        params = {k: np.tile(np.concatenate([p[k] for p in params]), (P,) + (1,) * (params[0][k].ndim - 1))
+                  for k in RESET_KEYS}
+        run_demo = [j for _ in range(P) for j in range(len(demos))]
         B = int(batch or min(N, max_batch or N))
         if B < 1:
             raise ValueError(f"batch={batch} must be >= 1")
@@ -181,27 +227,27 @@ class Rollout:
         base = jax.random.PRNGKey(seed)
         t_start = time.perf_counter()
 
-        out = [None] * len(demos)
+        out = [None] * (P * len(demos))
         slot_trial = np.full(B, -1)
         slot_t = np.zeros(B, np.int64)
         pending = list(range(N))[::-1]                      # pop() takes the lowest index first
         finished = np.zeros(N, bool)
         x0 = np.zeros(N)
-        trial_steps = np.zeros(len(demos), np.int64)
+        trial_steps = np.zeros(P * len(demos), np.int64)
         segments = env_steps = 0
         host_s = 0.0
         used = [B]
         segment_log = []
         if progress is not None:
-            progress.reset(total=int(np.dot(sizes, steps)))
+            progress.reset(total=int(np.dot(sizes, steps)) * P)
 
-        def write(trials, cols, values):
-            """Write ``values[k][i]`` at (trial ``trials[i]``, step ``cols[i]``) of the owning demo's traces."""
-            for j in np.unique(t_demo[trials]):
-                sel = t_demo[trials] == j
+        def write(trials, cols, recs):
+            """Write ``recs[k][i]`` at (trial ``trials[i]``, step ``cols[i]``) of the owning run's traces."""
+            for j in np.unique(t_run[trials]):
+                sel = t_run[trials] == j
                 for k in keep:
                     if k in out[j]:
-                        out[j][k][t_local[trials[sel]], cols[sel]] = values[k][sel]
+                        out[j][k][t_local[trials[sel]], cols[sel]] = recs[k][sel]
 
         def reset_slots(slots, state, first):
             """Give the next pending trials to ``slots``; returns (state, first)."""
@@ -211,15 +257,17 @@ class Rollout:
             idx[slots] = trials
             src = np.where(idx < 0, trials[0] if trials.size else 0, idx)
             keys = jax.vmap(lambda i: jax.random.fold_in(base, i))(jnp.asarray(t_local[src]))
-            fresh = self._reset(keys, *(jnp.asarray(params[k][src]) for k in RESET_KEYS))
+            slot_values = {k: jnp.asarray(np.asarray(v)[t_pol[src]]) for k, v in values.items()}
+            fresh = self._reset(keys, *(jnp.asarray(params[k][src]) for k in RESET_KEYS), slot_values)
             mask = np.zeros(B, bool)
             mask[slots] = True
             state = fresh if state is None else self._select(jnp.asarray(mask), fresh, state)
             rec0 = _host(record(fresh), keep)
-            for j, d in enumerate(demos):
-                if out[j] is None:
+            for r, j in enumerate(run_demo):
+                if out[r] is None:
+                    d = demos[j]
                     kept = dict.fromkeys(ALWAYS_KEPT + tuple(d.keep))
-                    out[j] = {k: np.zeros((d.size, steps[j] + 1) + rec0[k].shape[1:], np.float32) for k in kept}
+                    out[r] = {k: np.zeros((d.size, steps[j] + 1) + rec0[k].shape[1:], np.float32) for k in kept}
             write(trials, np.zeros(trials.size, np.int64), {k: v[slots] for k, v in rec0.items()})
             x0[trials] = rec0["x_m"][slots]
             slot_trial[slots] = trials
@@ -230,10 +278,11 @@ class Rollout:
         state, first = reset_slots(np.arange(min(B, N)), None, np.zeros(B, np.float32))
         carry = self._initial_carry(B)
         if shrink:                                  # every size compiles in parallel, from the start
-            self._compile_async(policy, (state, carry), ladder)
+            self._compile_async(pargs, (state, carry), ladder)
         while (slot_trial >= 0).any():
             t_seg = time.perf_counter()
-            state, carry, r = self._run_segment(policy, state, carry, jnp.asarray(first, jnp.float32))
+            slot_pol = t_pol[np.maximum(slot_trial, 0)]
+            state, carry, r = self._run_segment(pargs, slot_pol, state, carry, jnp.asarray(first, jnp.float32))
             segments += 1
             env_steps += S * B
             first = np.zeros(B, np.float32)
@@ -248,7 +297,7 @@ class Rollout:
             rr, cc = np.broadcast_to(rows[:, None], cols.shape)[valid], cols[valid]
             write(rr, cc, {k: r[k][act][valid] for k in keep})
             n_new = valid.sum(axis=1)
-            np.add.at(trial_steps, t_demo[rows], n_new)
+            np.add.at(trial_steps, t_run[rows], n_new)
             slot_t[act] += n_new
             # finished = fallen, or (goal demos: noisy planes, walk) fallen or past the goal: the metrics' own
             # definitions applied to this segment's traces, with the trial's start position prepended
@@ -263,7 +312,7 @@ class Rollout:
             stop = over | (early_stop & finished[rows])
             done_slots, done_trials = act[stop], rows[stop]
             for s_, tr in zip(done_slots, done_trials):                         # hold the last values
-                t, j = slot_t[s_], t_demo[tr]
+                t, j = slot_t[s_], t_run[tr]
                 if t < t_T[tr]:
                     for k in out[j]:
                         out[j][k][t_local[tr], t + 1:] = out[j][k][t_local[tr], t]
@@ -285,14 +334,14 @@ class Rollout:
                 used.append(B)
             host_s += time.perf_counter() - t_host
         wall = time.perf_counter() - t_start
-        res = {}
-        for j, d in enumerate(demos):
-            tr = {k: v.astype(np.float64) if v.dtype == np.float32 else v for k, v in (out[j] or {}).items()}
+        res = [{} for _ in range(P)]
+        for r, j in enumerate(run_demo):
+            tr = {k: v.astype(np.float64) if v.dtype == np.float32 else v for k, v in (out[r] or {}).items()}
             tr.update(wall_s=wall, host_s=host_s, batch=used[0], batches=tuple(used), segments=segments,
                       segment_log=tuple(segment_log), env_steps=env_steps,
-                      trial_steps=int(trial_steps[j]), demos=tuple(names))
-            res[d.name] = tr
-        return res
+                      trial_steps=int(trial_steps[r]), demos=tuple(names), policies=P)
+            res[r // len(demos)][demos[j].name] = tr
+        return res if many else res[0]
 
 
 def shrink_ladder(batch: int, min_batch: int = SHRINK_MIN_BATCH, factor: float = SHRINK_FACTOR) -> tuple[int, ...]:
@@ -329,6 +378,43 @@ def policy_scan(env, policy, steps: int, recfn):
             return (state, carry, jnp.zeros_like(reset_flag)), recfn(state)
         return jax.lax.scan(body, (state, carry, first), None, length=steps)
     return run
+
+
+def policy_scan_many(env, policy, steps: int, recfn):
+    """As ``policy_scan`` for P policies of ``policy``'s architecture in one batch:
+    ``run(params[P], normalizer[P], values[P], pol[B], state[B], carry, first[B])``, slot b acting with policy
+    ``pol[b]`` (every policy's action and recurrent state are computed for every slot, the slot's own kept) and
+    stepping its environment with its policy's numbers ``values`` (``BipedEnv.with_member_values``)."""
+    apply = policy.apply_fn()
+    step = jax.vmap(lambda v, s, a: (env.with_member_values(v) if v else env).step(s, a))
+
+    def run(params, norm, values, pol, state, carry, first):
+        slot_values = jax.tree.map(lambda x: x[pol], values)
+        rows = jnp.arange(pol.shape[0])
+        pick = lambda x: x[pol, rows]                        # [P, B, ...] -> the slots' own [B, ...]
+
+        def body(c, _):
+            state, carry, reset_flag = c
+            carries, actions = jax.vmap(apply, (0, 0, None, None, None))(norm, params, carry, state.obs, reset_flag)
+            carry, action = jax.tree.map(pick, carries), pick(actions)
+            state = step(slot_values, state, action)
+            return (state, carry, jnp.zeros_like(reset_flag)), recfn(state)
+        return jax.lax.scan(body, (state, carry, first), None, length=steps)
+    return run
+
+
+def _policy_args(policies, values) -> tuple:
+    """(parameters, normalisers, values) of P policies stacked on a leading axis: the many-policy segment's
+    policy arguments (the slots' policy indices follow them)."""
+    stack = lambda *xs: jnp.stack([jnp.asarray(x) for x in xs])
+    return (jax.tree.map(stack, *[p.params for p in policies]),
+            jax.tree.map(stack, *[p.normalizer for p in policies]),
+            {k: jnp.asarray(v) for k, v in values.items()})
+
+
+def _n_policies(pargs) -> int:
+    """0 for one policy's arguments (params, normalizer), else the number of stacked policies."""
+    return 0 if len(pargs) == 2 else int(jax.tree.leaves(pargs[0])[0].shape[0])
 
 
 def record(state) -> dict:

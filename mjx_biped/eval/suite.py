@@ -145,9 +145,9 @@ def pool_name(demos) -> str:
     return "+".join(d.name for d in demos)
 
 
-def pool_size(demos, max_batch: int | None = None) -> int:
-    """Trials of a pool's demos, capped at ``max_batch`` when given."""
-    n = sum(d.size for d in demos)
+def pool_size(demos, max_batch: int | None = None, policies: int = 1) -> int:
+    """Trials of a pool's demos (times the policies sharing it), capped at ``max_batch`` when given."""
+    n = sum(d.size for d in demos) * policies
     return min(n, max_batch or n)
 
 
@@ -156,7 +156,7 @@ def pool_size(demos, max_batch: int | None = None) -> int:
 SHARE_ALL_UP_TO = 64
 
 
-def batch_sizes(pools, max_batch=None) -> dict[str, int]:
+def batch_sizes(pools, max_batch=None, policies: int = 1) -> dict[str, int]:
     """Batch (slot count) per pool (``plan``'s pools, or plain demos: one pool each), keyed by
     ``pool_name``. Pools on one environment share batch sizes so they share compilations:
     up to ``SHARE_ALL_UP_TO`` trials (CPU-sized grids, where a compilation costs more than padding) all take
@@ -167,7 +167,7 @@ def batch_sizes(pools, max_batch=None) -> dict[str, int]:
     pools = [(p.terrain, (p,)) if isinstance(p, demos_lib.Demo) else p for p in pools]
     out = {}
     for terrain in dict.fromkeys(t for t, _ in pools):
-        sizes = {pool_name(g): pool_size(g, max_batch) for t, g in pools if t == terrain}
+        sizes = {pool_name(g): pool_size(g, max_batch, policies) for t, g in pools if t == terrain}
         big = max(sizes.values())
         small = {n: v for n, v in sizes.items() if big > SHARE_ALL_UP_TO and 4 * v < big}
         tiny = {n: v for n, v in small.items() if v <= SHARE_ALL_UP_TO}
@@ -200,68 +200,133 @@ class Evaluator:
             self.log(f"  built the {env_cfg.terrain} environment in {time.perf_counter() - t:.1f} s")
         return key, self._envs[key]
 
-    def rollout(self, env_key, env, policy):
-        key = (env_key, policy.arch_key)
+    def rollout(self, env_key, env, policy, varying=()):
+        key = (env_key, policy.arch_key, tuple(varying))
         if key not in self._rollouts:
-            self._rollouts[key] = Rollout(env, policy, self.config.segment_steps)
+            self._rollouts[key] = Rollout(env, policy, self.config.segment_steps, varying=varying)
         return self._rollouts[key]
 
     def evaluate(self, policy, out_dir=None) -> dict:
         """Run every demo for ``policy``; returns ``{demo name: summary}`` plus ``"_meta"`` (``timings_s``
         per pool, ``grid_sizes`` per demo with its pool)."""
+        return self.evaluate_many([policy], [out_dir])[0]
+
+    def evaluate_many(self, policies, out_dirs=None) -> list[dict]:
+        """``evaluate`` for several policies: those that can share a batch (``batch_groups``: one network
+        architecture, environments that differ at most in member-data fields) run every pool as ONE batch
+        of all their trials (``Rollout.run_many`` with a list of policies); the results of each are those of
+        evaluating it alone (up to float round-off of the batch size). Returns one result per policy, in order;
+        ``out_dirs[i]`` (optional) receives policy i's files."""
+        policies = list(policies)
+        out_dirs = list(out_dirs) if out_dirs is not None else [None] * len(policies)
+        if len(out_dirs) != len(policies):
+            raise ValueError(f"{len(policies)} policies but {len(out_dirs)} output directories")
+        results = [None] * len(policies)
+        for group in batch_groups(policies):
+            for i, res in zip(group, self._evaluate_batch([policies[i] for i in group])):
+                results[i] = res
+                if out_dirs[i] is not None:
+                    save(res, Path(out_dirs[i]))
+        return results
+
+    def _evaluate_batch(self, policies) -> list[dict]:
         cfg = self.config.resolved()
+        P = len(policies)
         pools = plan(self.demos, cfg.merge_table)
-        results, meta = {}, {"policy": policy.label, "group": policy.group, "source": policy.source,
-                             "train_config": policy.config.to_dict(), "timings_s": {}, "grid_sizes": {},
-                             "pools": {}, "env_configs": {}, "eval_config": cfg.to_dict()}
-        batch_for = batch_sizes(pools, cfg.max_batch) if cfg.share_batch else \
-            {pool_name(g): pool_size(g, cfg.max_batch) for _, g in pools}
+        metas = [{"policy": p.label, "group": p.group, "source": p.source, "train_config": p.config.to_dict(),
+                  "timings_s": {}, "grid_sizes": {}, "pools": {}, "env_configs": {}, "eval_config": cfg.to_dict(),
+                  "evaluated_with": [q.label for q in policies]} for p in policies]
+        results = [{} for _ in policies]
+        batch_for = batch_sizes(pools, cfg.max_batch, P) if cfg.share_batch else \
+            {pool_name(g): pool_size(g, cfg.max_batch, P) for _, g in pools}
         envs = {}
         for terrain in dict.fromkeys(t for t, _ in pools):
             on = [d for t, g in pools if t == terrain for d in g]
-            ecfg = env_config_for(policy, terrain, on, cfg.noisy_contact, cfg.solver_options())
-            envs[terrain] = self.env(ecfg)
-            meta["env_configs"][terrain] = ecfg.to_dict()
+            ecfgs = [env_config_for(p, terrain, on, cfg.noisy_contact, cfg.solver_options()) for p in policies]
+            varying = varying_fields(ecfgs) if P > 1 else ()
+            envs[terrain] = (*self.env(ecfgs[0]), varying, member_values(ecfgs, varying))
+            for meta, ecfg in zip(metas, ecfgs):
+                meta["env_configs"][terrain] = ecfg.to_dict()
         for terrain, group in pools:
             name = pool_name(group)
-            env_key, env = envs[terrain]
-            ro = self.rollout(env_key, env, policy)
-            bar = _bar(f"{policy.label[:28]} | {name}", cfg.progress)
-            traces = ro.run_many(group, policy, seed=cfg.seed, batch=batch_for[name], max_batch=cfg.max_batch,
-                                 progress=bar, early_stop=cfg.early_stop, shrink=cfg.shrink)
+            env_key, env, varying, values = envs[terrain]
+            ro = self.rollout(env_key, env, policies[0], varying)
+            who = policies[0].label[:28] if P == 1 else f"{P} policies"
+            bar = _bar(f"{who} | {name}", cfg.progress)
+            out = ro.run_many(group, policies if P > 1 else policies[0], seed=cfg.seed, batch=batch_for[name],
+                              max_batch=cfg.max_batch, progress=bar, early_stop=cfg.early_stop,
+                              shrink=cfg.shrink, **({"values": values} if P > 1 else {}))
             if bar is not None:
                 bar.close()
-            tr0 = traces[group[0].name]
-            meta["timings_s"][name] = tr0["wall_s"]
-            meta["pools"][name] = {"environment": terrain, "demos": [d.name for d in group],
-                                   "trials": pool_size(group), "batches": list(tr0["batches"]),
-                                   "segments": tr0["segments"], "env_steps": tr0["env_steps"],
-                                   "segment_log": [list(x) for x in tr0["segment_log"]],
-                                   "wall_s": tr0["wall_s"], "host_s": tr0["host_s"]}
-            for d in group:
-                tr = traces[d.name]
-                summary = d.summarise(tr, env.config.ctrl_dt_s, env=env)
-                summary["grid"] = {"axes": {n: np.asarray(v).tolist() for n, v in d.axes}, "shape": list(d.shape),
-                                   "duration_s": d.duration_s, "warmup_s": d.warmup_s,
-                                   "description": d.description, "environment": terrain, "pool": name}
-                results[d.name] = summary
-                meta["grid_sizes"][d.name] = {"trials": d.size, "steps": d.n_steps(env.config.ctrl_dt_s),
-                                              "trial_steps": tr["trial_steps"], "pool": name,
-                                              "batch": tr["batch"]}
-                self.log(f"  {d.name}: {d.size} trials x {d.n_steps(env.config.ctrl_dt_s)} steps "
-                         f"({terrain} environment, pool {name}); "
-                         + " ".join(f"{k}={_fmt(v)}" for k, v in summary["scalars"].items()))
-            self.log(f"  pool {name}: {meta['pools'][name]['trials']} trials, batches {list(tr0['batches'])}, "
-                     f"{tr0['segments']} segments in {tr0['wall_s']:.1f} s")
-        if "walk" in results:
-            verdict = demos_lib.walk_verdict(results["walk"]["scalars"], results.get("joints", {}).get("scalars"),
-                                             policy.env_overrides)
-            results["walk"]["scalars"].update(verdict)
-            self.log("  walk test: " + " ".join(f"{k}={_fmt(v)}" for k, v in verdict.items()))
-        results["_meta"] = meta
-        if out_dir is not None:
-            save(results, Path(out_dir))
+            for policy, traces, meta, res in zip(policies, out if P > 1 else [out], metas, results):
+                tr0 = traces[group[0].name]
+                meta["timings_s"][name] = tr0["wall_s"]
+                meta["pools"][name] = {"environment": terrain, "demos": [d.name for d in group],
+                                       "trials": pool_size(group) * P, "policies": P,
+                                       "batches": list(tr0["batches"]), "segments": tr0["segments"],
+                                       "env_steps": tr0["env_steps"],
+                                       "segment_log": [list(x) for x in tr0["segment_log"]],
+                                       "wall_s": tr0["wall_s"], "host_s": tr0["host_s"]}
+                for d in group:
+                    tr = traces[d.name]
+                    # env gives the summaries the reference; the policies' member-data fields do not change it
+                    summary = d.summarise(tr, env.config.ctrl_dt_s, env=env)
+                    summary["grid"] = {"axes": {n: np.asarray(v).tolist() for n, v in d.axes},
+                                       "shape": list(d.shape), "duration_s": d.duration_s,
+                                       "warmup_s": d.warmup_s, "description": d.description,
+                                       "environment": terrain, "pool": name}
+                    res[d.name] = summary
+                    meta["grid_sizes"][d.name] = {"trials": d.size, "steps": d.n_steps(env.config.ctrl_dt_s),
+                                                  "trial_steps": tr["trial_steps"], "pool": name,
+                                                  "batch": tr["batch"]}
+                    self.log(f"  {policy.label[:40]} | {d.name}: {d.size} trials x "
+                             f"{d.n_steps(env.config.ctrl_dt_s)} steps ({terrain} environment, pool {name}); "
+                             + " ".join(f"{k}={_fmt(v)}" for k, v in summary["scalars"].items()))
+            tr0 = (out[0] if P > 1 else out)[group[0].name]
+            self.log(f"  pool {name}: {pool_size(group) * P} trials ({P} polic{'y' if P == 1 else 'ies'}), "
+                     f"batches {list(tr0['batches'])}, {tr0['segments']} segments in {tr0['wall_s']:.1f} s")
+        for policy, res, meta in zip(policies, results, metas):
+            if "walk" in res:
+                verdict = demos_lib.walk_verdict(res["walk"]["scalars"], res.get("joints", {}).get("scalars"),
+                                                 policy.env_overrides)
+                res["walk"]["scalars"].update(verdict)
+                self.log(f"  {policy.label[:40]} | walk test: " + " ".join(f"{k}={_fmt(v)}"
+                                                                          for k, v in verdict.items()))
+            res["_meta"] = meta
         return results
+
+
+def _static_env(ecfg) -> str:
+    from mjx_biped.env.config import MEMBER_DATA_FIELDS
+    return json.dumps({k: v for k, v in ecfg.to_dict().items() if k not in MEMBER_DATA_FIELDS}, sort_keys=True,
+                      default=str)
+
+
+def varying_fields(ecfgs) -> tuple[str, ...]:
+    """The member-data fields whose values differ between these environment configs."""
+    from mjx_biped.env.config import MEMBER_DATA_FIELDS
+    d0 = ecfgs[0].to_dict()
+    return tuple(f for f in MEMBER_DATA_FIELDS if any(np.any(np.asarray(e.to_dict()[f]) != np.asarray(d0[f]))
+                                                      for e in ecfgs[1:]))
+
+
+def member_values(ecfgs, fields) -> dict:
+    return {f: np.stack([np.asarray(getattr(e, f)) for e in ecfgs]) for f in fields}
+
+
+def batch_groups(policies) -> list[list[int]]:
+    """Indices of the policies that can share a batch: one network architecture and, on every terrain,
+    environments that differ at most in member-data fields (``MEMBER_DATA_FIELDS``)."""
+    from mjx_biped.env.config import EnvConfig
+    out: dict = {}
+    for i, p in enumerate(policies):
+        try:
+            env = _static_env(EnvConfig(**p.env_overrides))
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"policy {p.label!r}: its training env_overrides {p.env_overrides} do not fit this "
+                             f"EnvConfig: {e}") from e
+        out.setdefault((p.arch_key, env), []).append(i)
+    return list(out.values())
 
 
 def _fmt(v):
