@@ -4,6 +4,7 @@
     python bench/eval_throughput.py                         # full Table-1 grid, untrained config1 policy
     python bench/eval_throughput.py --checkpoint RUN_DIR    # a trained policy (early stop then applies)
     python bench/eval_throughput.py --quick                 # CPU-sized grid
+    python bench/eval_throughput.py --policies 15           # + 15 policies' grids as one batch, beside one's
 
 A pool is one batched rollout: a demo, or on a GPU (``--merge-table auto`` = ``on``) the three Table-1 demos
 together on the noisy planes (``terrain``: velocity + rotation together, noisy alone; ``mjx_biped.eval.suite``);
@@ -47,7 +48,12 @@ def main(argv=None) -> int:
     p.add_argument("--compile-cache", metavar="DIR", help="persistent XLA compilation cache")
     p.add_argument("--warm-passes", type=int, default=1,
                    help="run the warm pass this many times and print each one's wall time (the table is the first)")
+    p.add_argument("--policies", type=int, default=1, metavar="N",
+                   help="also evaluate N policies as one batch per pool (Evaluator.evaluate_many: untrained seeds "
+                        "0..N-1 of --config, or --checkpoint N times) and print its wall time beside one policy's")
     args = p.parse_args(argv)
+    if args.policies < 1:
+        p.error(f"--policies {args.policies}: expected >= 1")
     if args.warm_passes < 1:
         p.error(f"--warm-passes {args.warm_passes}: expected >= 1")
     if args.compile_cache:
@@ -122,6 +128,25 @@ def main(argv=None) -> int:
         print(f"warm passes: {' '.join(f'{w:.1f}' for w in walls)} s (median {np.median(walls):.1f} s)")
     print(f"grid size: {tot_trials} trials; wall time: {t_warm:.1f} s warm, {t_cold:.1f} s cold (compilation and "
           f"environment construction included)")
+    if args.policies > 1:
+        import dataclasses
+        N = args.policies
+        pols = ([dataclasses.replace(pol, label=f"{pol.label} #{i}") for i in range(N)] if args.checkpoint
+                else [policy_lib.untrained(args.config, seed=i) for i in range(N)])
+        t = time.perf_counter()
+        ev.evaluate_many(pols)
+        many_cold = time.perf_counter() - t
+        t = time.perf_counter()
+        many = ev.evaluate_many(pols)
+        many_warm = time.perf_counter() - t
+        print(f"{'':24} {'one policy':>12} {f'{N} as one batch':>16}")
+        print(f"{'cold s':24} {t_cold:12.1f} {many_cold:16.1f}")
+        print(f"{'warm s':24} {t_warm:12.1f} {many_warm:16.1f}")
+        for name, pool in many[0]["_meta"]["pools"].items():
+            print(f"  pool {name}: {pool['trials']} trials, batches {'>'.join(str(b) for b in pool['batches'])}, "
+                  f"{pool['wall_s']:.1f} s warm")
+        print(f"{N} policies' grids in {many_warm / t_warm:.2f} x one policy's warm time "
+              f"({N * t_warm / many_warm:.2f} x the policies per second)")
     return 0
 
 
