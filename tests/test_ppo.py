@@ -282,6 +282,45 @@ def test_rollout_progress_resets_and_logprob_consistency(name, dist):
     np.testing.assert_allclose(a, expect_a, rtol=1e-6)
 
 
+def test_lstm_truncated_backprop_equals_an_explicit_loop_of_steps():
+    """The training-time pass over a segment (``nets.sequence``: the cell scanned, the head on all steps, the
+    carry zeroed where an episode starts) has the values and the gradient of an explicit Python loop of
+    one-step calls (``nets.step``) from the same initial carry - including a reset inside the segment."""
+    cfg = small_cfg("config2")
+    nets = networks.make_actor_critic(cfg.network, 9, 2)
+    params = nets.init(jax.random.PRNGKey(0))
+    norm = running_statistics.init_state(specs.Array((9,), jnp.dtype("float32")))
+    T, B = 6, 4
+    k1, k2 = jax.random.split(jax.random.PRNGKey(1))
+    obs = jax.random.normal(k1, (T, B, 9))
+    reset = jnp.zeros((T, B)).at[3, 1].set(1.0).at[4, 2].set(1.0)       # episodes start inside the segment
+    carry0 = jax.tree.map(lambda x: jax.random.normal(k2, x.shape), nets.initial_carry(B))   # a non-zero carry
+
+    def objective(out):
+        dp, v = out
+        return sum(jnp.sum(jnp.sin(x)) for x in jax.tree.leaves(dp)) + jnp.sum(v ** 2)
+
+    def by_sequence(params):
+        return objective(nets.sequence(norm, params, carry0, obs, reset))
+
+    def by_loop(params):
+        c, dps, vs = carry0, [], []
+        for t in range(T):
+            c, dp, v = nets.step(norm, params, c, obs[t], reset[t])
+            dps.append(dp)
+            vs.append(v)
+        return objective((jax.tree.map(lambda *x: jnp.stack(x), *dps), jnp.stack(vs)))
+
+    (fs, gs), (fl, gl) = jax.value_and_grad(by_sequence)(params), jax.value_and_grad(by_loop)(params)
+    assert float(fs) == pytest.approx(float(fl), rel=1e-5)
+    for a, b in zip(jax.tree.leaves(gs), jax.tree.leaves(gl)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-6)
+    # the initial carry and the in-segment resets matter (the comparison above could fail)
+    zero = jax.tree.map(jnp.zeros_like, carry0)
+    assert abs(float(objective(nets.sequence(norm, params, zero, obs, reset))) - float(fs)) > 1e-4
+    assert abs(float(objective(nets.sequence(norm, params, carry0, obs, jnp.zeros_like(reset)))) - float(fs)) > 1e-4
+
+
 # --------------------------------------------------------------------------------- learning and resume
 @pytest.fixture(scope="module")
 def learned():
@@ -326,10 +365,12 @@ def test_kl_early_stop_keeps_the_parameters_of_the_last_allowed_step():
     assert 0.0 < moved(ts_s) < moved(ts_f)
 
 
-def test_resume_equals_uninterrupted(tmp_path):
-    """N + M updates == N updates, checkpoint, resume from disk into a fresh initial state, M updates.
+@pytest.mark.parametrize("name", ["config1", "config2"])
+def test_resume_equals_uninterrupted(tmp_path, name):
+    """N + M updates == N updates, checkpoint, resume from disk into a fresh initial state, M updates; for the
+    MLP and the LSTM (whose environment state and hidden carry are checkpointed with the run).
     (One trainer is built and compiled once; train.py --resume is exercised separately by the CLI test.)"""
-    cfg = dataclasses.replace(small_cfg("config1"), checkpoint_every_updates=0)
+    cfg = dataclasses.replace(small_cfg(name), checkpoint_every_updates=0)
     tr = trainer.build(cfg)
     N, M = 2, 2
     _, ts_full, hist_full = trainer.train(cfg, tmp_path / "full", num_updates=N + M, progress_line=False,
