@@ -7,6 +7,8 @@ rollout each, tiny grids, short horizons.
 
 from __future__ import annotations
 
+import dataclasses
+
 import math
 
 
@@ -416,6 +418,43 @@ def test_many_policies_in_one_batch_give_each_its_own_results(evaluated):
     # the policies differ (so the comparison above could fail): their speeds are not all equal
     assert np.abs(many[0]["velocity"]["arrays"]["trial_speed_mps"]
                   - many[2]["velocity"]["arrays"]["trial_speed_mps"]).max() > 1e-3
+
+
+def test_an_lstm_policy_keeps_its_hidden_state_across_segments(evaluated):
+    """Evaluation carries a recurrent policy's hidden state through a whole trial: the traces are the same
+    whether the trial runs as segments of 4 control steps or of 12, and equal an explicit step-by-step loop
+    that carries the state; zeroing the state every 4 steps changes them (the state matters)."""
+    import jax
+    import jax.numpy as jnp
+    from mjx_biped.eval import policy as P
+    from mjx_biped.eval import rollout as ro_lib
+    ev = evaluated["ev"]
+    env = next(e for k, e in ev._envs.items() if "\"terrain\": \"plane\"" in k)
+    pol = P.untrained("config2", seed=2)
+    (d,) = [x for x in ev.demos if x.name == "velocity"]
+    d = dataclasses.replace(d, duration_s=0.12, warmup_s=0.0)            # 12 control steps
+    a = ro_lib.Rollout(env, pol, segment_steps=4).run(d, pol, batch=4)
+    b = ro_lib.Rollout(env, pol, segment_steps=12).run(d, pol, batch=4)
+    np.testing.assert_allclose(a["x_m"], b["x_m"], atol=1e-6)
+    # the same trials by hand: trial i starts from fold_in(PRNGKey(0), i) with its grid cell's command
+    cells = d.reset_params(env.config.command_knots)
+    keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(0), i))(jnp.arange(d.size))
+    state = jax.vmap(lambda k, s, r, t, m: env.reset(k, speed_profile_mps=s, ramp_rad=r, terrain_id=t,
+                                                     terrain_amplitude_m=m))(
+        keys, *(jnp.asarray(cells[k]) for k in ro_lib.RESET_KEYS))
+    apply, step = jax.jit(pol.apply_fn()), jax.jit(jax.vmap(env.step))
+    for zero_every in (None, 4):
+        st, carry, x = state, pol.nets.initial_carry(d.size), [np.asarray(state.metrics["x_m"])]
+        for t in range(12):
+            first = jnp.full((d.size,), 1.0 if t == 0 or (zero_every and t % zero_every == 0) else 0.0)
+            carry, action = apply(pol.normalizer, pol.params, carry, st.obs, first)
+            st = step(st, action)
+            x.append(np.asarray(st.metrics["x_m"]))
+        x = np.stack(x, axis=1)
+        if zero_every is None:
+            np.testing.assert_allclose(a["x_m"], x, atol=1e-6)
+        else:
+            assert np.abs(a["x_m"] - x).max() > 1e-6
 
 
 def test_shrink_ladder_and_pools():
