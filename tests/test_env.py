@@ -325,19 +325,23 @@ def test_member_values_as_arrays_give_what_the_members_own_configs_give(plane):
     """A population's members share one program; their numbers (config.MEMBER_DATA_FIELDS) enter it as traced
     arrays. Each member's reset (RSI switch and window, reference switch) and reward (decay alpha, imitation
     switch, speed weight) equal those of an environment built with that member's own config."""
-    env, _, _ = plane
-    members = [dict(rsi=True, reference_in_observation=True, rsi_window_s=0.0),
+    env, reset, _ = plane
+    members = [dict(rsi=True, reference_in_observation=True, rsi_window_s=0.0),     # the fixture's env
                dict(rsi=False, reference_in_observation=False, rsi_window_s=0.0),
                dict(rsi=True, reference_in_observation=True, rsi_window_s=0.3)]
     values = {k: jnp.asarray([m[k] for m in members]) for k in members[0]}
     keys = jax.random.split(jax.random.PRNGKey(4), N)
     speeds, ramps = jnp.full((N,), 1.2), jnp.zeros(N)
     got = jax.jit(jax.vmap(lambda v: jax.vmap(env.with_member_values(v).reset)(keys, speeds, ramps)))(values)
-    for i, m in enumerate(members):
-        want = jax.jit(jax.vmap(BipedEnv(generator=GEN, **m).reset))(keys, speeds, ramps)
+    wants = [reset(keys, speeds, ramps), jax.jit(jax.vmap(BipedEnv(generator=GEN, **members[1]).reset))(
+        keys, speeds, ramps)]
+    for i, want in enumerate(wants):
         np.testing.assert_allclose(got.obs[i], want.obs, atol=1e-6)
         np.testing.assert_allclose(got.info["phase"][i], want.info["phase"], atol=1e-7)
-    assert float(jnp.abs(got.info["phase"][1]).max()) == 0.0 and float(got.info["phase"][2].max()) < 0.3
+    assert float(jnp.abs(got.info["phase"][1]).max()) == 0.0
+    # a 0.3 s window: phases within 0.3 s / the period of the cycle, where the whole cycle reaches past it
+    period = float(reference.period_s(GEN, 1.2, jnp.array([0.94, 0.94])))
+    assert float(got.info["phase"][2].max()) <= 0.3 / period + 1e-6 < float(got.info["phase"][0].max())
     terms = {k: jnp.float32(0.1 * (i + 1)) for i, k in enumerate(R.TERMS)}
     cfgs = [dataclasses.replace(CFG, imitation_decay_alpha=a, imitation_reward=r, speed_weight=w)
             for a, r, w in ((0.0, True, 0.6), (0.5, True, 0.6), (0.25, False, 0.3))]

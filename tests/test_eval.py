@@ -396,28 +396,43 @@ def test_merged_pool_shrinks_and_matches_the_refilled_slots(evaluated):
 
 def test_many_policies_in_one_batch_give_each_its_own_results(evaluated):
     """Three policies - the fixture's checkpoint, another seed, and a no-reference policy (its environment
-    differs only in member-data fields: reference switch, imitation reward) - evaluated as ONE batch per pool
-    give each the results of its own evaluation; an LSTM policy is put in a batch of its own."""
-    import dataclasses
+    differs only in member-data fields: reference switch, imitation reward) - run as ONE batch give each the
+    traces and results of its own run (the fixture's compiled rollout; the no-reference environment's own);
+    an LSTM policy is put in a batch of its own."""
+    from mjx_biped.env.biped import BipedEnv
     from mjx_biped.eval import policy as P
+    from mjx_biped.eval import rollout as ro_lib
     from mjx_biped.eval import suite
+    ev = evaluated["ev"]
     pols = [evaluated["pol"], P.untrained("config1", seed=5), P.untrained("noref", seed=1)]
     assert suite.batch_groups(pols + [P.untrained("config2", seed=0)]) == [[0, 1, 2], [3]]
-    ev = suite.Evaluator(suite.EvalConfig(demos=("velocity",), merge_table="off", **TINY), log=lambda *a: None)
-    ev.demos = [dataclasses.replace(d, duration_s=1.0, warmup_s=0.3) for d in ev.demos]
-    many = ev.evaluate_many(pols)
-    assert many[0]["_meta"]["pools"]["velocity"]["policies"] == 3
-    assert many[2]["_meta"]["env_configs"]["plane"]["reference_in_observation"] is False
-    for pol, got in zip(pols, many):
-        want = ev.evaluate(pol)
-        assert want["_meta"]["pools"]["velocity"]["policies"] == 1
-        a, b = got["velocity"]["arrays"], want["velocity"]["arrays"]
-        np.testing.assert_allclose(a["trial_speed_mps"], b["trial_speed_mps"], atol=1e-4)
-        for k, v in want["velocity"]["scalars"].items():
-            assert got["velocity"]["scalars"][k] == pytest.approx(v, abs=1e-4, nan_ok=True), (pol.label, k)
-    # the policies differ (so the comparison above could fail): their speeds are not all equal
-    assert np.abs(many[0]["velocity"]["arrays"]["trial_speed_mps"]
-                  - many[2]["velocity"]["arrays"]["trial_speed_mps"]).max() > 1e-3
+    env = next(e for k, e in ev._envs.items() if "\"terrain\": \"plane\"" in k)
+    ro_one = next(v for k, v in ev._rollouts.items() if "\"terrain\": \"plane\"" in k[0])   # compiled, batch 2
+    ecfgs = [dataclasses.replace(env.config, **{k: v for k, v in p.env_overrides.items()
+                                                if k in ("imitation_reward", "reference_in_observation")})
+             for p in pols]
+    varying = suite.varying_fields(ecfgs)
+    assert varying == ("imitation_reward", "reference_in_observation")
+    values = suite.member_values(ecfgs, varying)
+    (d,) = [x for x in ev.demos if x.name == "velocity"]
+    many = ro_lib.Rollout(env, pols[0], ev.config.segment_steps, varying=varying).run_many(
+        [d], pols, batch=2, values=values)
+    noref_env = BipedEnv(ecfgs[2])
+    alone = [ro_one.run(d, pols[0], batch=2), ro_one.run(d, pols[1], batch=2),
+             ro_lib.Rollout(noref_env, pols[2], ev.config.segment_steps).run(d, pols[2], batch=2)]
+    for got, want in zip(many, alone):
+        got = got["velocity"]
+        assert got["policies"] == 3 and got["trial_steps"] == want["trial_steps"]
+        fall = M.fall_step(want["terminated"])
+        np.testing.assert_array_equal(M.fall_step(got["terminated"]), fall)
+        for i, f in enumerate(fall):
+            stop = min(f, d.n_steps(DT)) + 1
+            np.testing.assert_allclose(got["x_m"][i, :stop], want["x_m"][i, :stop], atol=1e-5)
+        a, b = d.summarise(got, DT), d.summarise(want, DT)
+        for k, v in b["scalars"].items():
+            assert a["scalars"][k] == pytest.approx(v, abs=1e-4, nan_ok=True), k
+    # the policies differ (so the comparison above could fail)
+    assert np.abs(many[0]["velocity"]["x_m"] - many[2]["velocity"]["x_m"]).max() > 1e-3
 
 
 def test_an_lstm_policy_keeps_its_hidden_state_across_segments(evaluated):

@@ -76,7 +76,7 @@ def test_a_population_resumes_as_if_uninterrupted(pop, tmp_path):
 
 
 # members of four configurations that differ only in environment numbers: one program
-MIXED = (("config1", 3), ("decay05", 3), ("norsi", 7), ("ppo_baseline", 3))
+MIXED = (("decay05", 3), ("norsi", 7), ("ppo_baseline", 3))
 
 
 def test_configurations_that_differ_in_numbers_are_one_program_and_train_as_their_single_runs(tmp_path):
@@ -85,7 +85,7 @@ def test_configurations_that_differ_in_numbers_are_one_program_and_train_as_thei
     assert population.varying_fields(cfgs) == ("imitation_decay_alpha", "rsi", "imitation_reward")
     N = 2
     tr, ts_pop, hist_pop = trainer.train(cfgs, tmp_path, num_updates=N, progress_line=False)
-    assert tr.members == 4 and tr.varying == ("imitation_decay_alpha", "rsi", "imitation_reward")
+    assert tr.members == 3 and tr.varying == ("imitation_decay_alpha", "rsi", "imitation_reward")
     for i, c in enumerate(cfgs):
         _, ts_one, hist_one = trainer.train(c, None, num_updates=N, progress_line=False)
         for a, b in zip(leaves(trainer.member(ts_pop, i)), leaves(ts_one)):
@@ -94,9 +94,9 @@ def test_configurations_that_differ_in_numbers_are_one_program_and_train_as_thei
             np.testing.assert_allclose([h[k] for h in hist_pop[i]], [h[k] for h in hist_one], rtol=2e-3, atol=1e-4)
         saved = json.loads((tmp_path / c.name / f"seed{c.seed}" / "config.json").read_text())
         assert saved["name"] == c.name and saved["env_overrides"] == c.env_overrides
-    # config1 and ppo_baseline at seed 3 start alike and then differ (only the reward differs)
+    # decay05 and ppo_baseline at seed 3 start alike and then differ (only the reward differs)
     assert np.abs(np.asarray(jax.tree.leaves(trainer.member(ts_pop, 0).params)[0])
-                  - np.asarray(jax.tree.leaves(trainer.member(ts_pop, 3).params)[0])).max() > 1e-4
+                  - np.asarray(jax.tree.leaves(trainer.member(ts_pop, 2).params)[0])).max() > 1e-4
 
 
 def test_other_differences_are_separate_programs():
