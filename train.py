@@ -10,7 +10,9 @@ gpu-paper on a GPU and cpu-smoke otherwise.
 
 Every run directory gets config.json, run.json (config, seed, package versions, devices, git commit),
 metrics.csv, TensorBoard events under tb/, and orbax checkpoints under checkpoints/.
-``--resume RUN_DIR`` continues a run from its latest checkpoint with its saved config.
+``--resume RUN_DIR`` continues a run from its latest checkpoint with its saved config. Ctrl-C (SIGINT) or
+SIGTERM checkpoints the last finished update and exits (status 130); an update whose loss or parameters are
+non-finite is not applied and stops the run with a named error (status 1; the last checkpoint is kept).
 ``--config config1 decay025 norsi --seeds 0 1 2`` trains every (configuration, seed) as a population
 (``mjx_biped.ppo.population``): members that differ only in seed and environment numbers (reward weights, decay
 alpha, RSI, the imitation-reward and reference switches) are one program; other differences (network, torso
@@ -171,9 +173,15 @@ def main(argv=None) -> int:
         try:
             trainer.train(group if len(group) > 1 else cfg, where, resume=bool(args.resume),
                           num_updates=args.max_updates)
-        except configs.ConfigError as e:
+        except (configs.ConfigError, FileNotFoundError) as e:
             print(f"train.py: error: {e}", file=sys.stderr)
             return 2
+        except trainer.NonFiniteError as e:
+            print(f"train.py: stopped: {e}", file=sys.stderr)
+            return 1
+        except trainer.Interrupted as e:
+            print(f"train.py: interrupted: {e}", file=sys.stderr)
+            return 130
         done += [population.member_dir(run_dir, c) for c in group] if is_population else [run_dir]
     print("done: " + "; ".join(f"{d} (training curve {plot_curves(d)})" for d in done))
     return 0

@@ -58,7 +58,7 @@ def test_a_member_trains_as_the_single_run_of_its_seed(pop, tmp_path):
         assert configs.TrainConfig.from_dict(json.loads((d / "config.json").read_text())).seed == seed
         rows = (d / "metrics.csv").read_text().strip().splitlines()
         assert [int(r.split(",")[0]) for r in rows[1:]] == list(range(1, N + 1))
-        assert "finite" not in rows[0].split(",")          # the columns of a single run's metrics.csv
+        assert not any(c.startswith("finite") for c in rows[0].split(","))   # a single run's metrics.csv columns
         assert (d / "checkpoints" / str(N)).is_dir()
     assert population.read(tmp_path / "pop") == [tmp_path / "pop" / "config1" / f"seed{s}" for s in SEEDS]
     assert population.read(tmp_path / "pop" / "config1" / f"seed{SEEDS[0]}") is None
@@ -128,7 +128,8 @@ def test_a_member_with_non_finite_values_stops_alone(pop):
     before = jax.device_get(poisoned)
     new, metrics = tr.update_fn(trainer.stack_members([trainer.member(poisoned, i) for i in range(2)], tr.mesh,
                                                       tr.state_spec), {}, jax.numpy.ones(2, bool))
-    assert list(np.asarray(metrics["finite"])) == [1.0, 0.0]
+    assert list(np.asarray(metrics["finite_params"])) == [1.0, 0.0]
+    assert trainer.non_finite(metrics) == ["", "loss and parameters"]
     new = jax.device_get(new)
     for a, b in zip(leaves(trainer.member(new, 0)), leaves(trainer.member(ref, 0))):   # member 0 goes on
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)

@@ -391,6 +391,49 @@ def test_resume_equals_uninterrupted(tmp_path, name):
     assert [int(r.split(",")[0]) for r in rows[1:]] == list(range(1, N + M + 1))
 
 
+class PoisonedEnv(ToyEnv):
+    """The toy env whose reward turns NaN once training progress passes 0.5 (a NaN on purpose)."""
+
+    def step(self, state, action):
+        s = super().step(state, action)
+        return s.replace(reward=jnp.where(state.info["progress"] > 0.5, jnp.nan, s.reward))
+
+
+def test_a_non_finite_update_is_not_applied_and_stops_the_run_by_name(tmp_path):
+    cfg = dataclasses.replace(small_cfg("config1"), checkpoint_every_updates=1)      # 6 updates
+    with pytest.raises(trainer.NonFiniteError, match=r"update (4|5): non-finite loss.*update (3|4)\) is kept"):
+        trainer.train(cfg, tmp_path / "run", env=PoisonedEnv(), progress_line=False)
+    steps = sorted(int(p.name) for p in (tmp_path / "run" / "checkpoints").iterdir() if p.name.isdigit())
+    rows = (tmp_path / "run" / "metrics.csv").read_text().strip().splitlines()[1:]
+    assert [int(r.split(",")[0]) for r in rows] == list(range(1, steps[-1] + 1))   # rows up to the last good one
+    # every checkpoint written is finite
+    from mjx_biped.ppo.policy import load_policy
+    pol = load_policy(tmp_path / "run")
+    assert all(np.isfinite(np.asarray(x)).all() for x in jax.tree.leaves(pol.params))
+
+
+def test_sigterm_checkpoints_the_last_update_and_resume_continues(tmp_path):
+    """SIGTERM during training: the update running finishes, is checkpointed, the run stops with Interrupted;
+    --resume continues from it (an uninterrupted run's parameters)."""
+    import os
+    import signal
+    cfg = dataclasses.replace(small_cfg("config1"), checkpoint_every_updates=0)
+    tr = trainer.build(cfg)
+    sent = []
+
+    def log(line):              # the progress line of update 2 sends the signal (between updates, as a user would)
+        if "update 2/" in line and not sent:
+            sent.append(os.kill(os.getpid(), signal.SIGTERM))
+    with pytest.raises(trainer.Interrupted, match="SIGTERM at update 2: checkpoint of update 2 written"):
+        trainer.train(cfg, tmp_path / "run", trainer=tr, log=log)
+    assert sorted(p.name for p in (tmp_path / "run" / "checkpoints").iterdir() if p.name.isdigit()) == ["2"]
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL           # the handler is restored
+    _, ts_res, _ = trainer.train(cfg, tmp_path / "run", resume=True, trainer=tr, progress_line=False)
+    _, ts_full, _ = trainer.train(cfg, None, trainer=tr, progress_line=False)
+    for a, b in zip(jax.tree.leaves(ts_full.params), jax.tree.leaves(ts_res.params)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
+
+
 def test_lstm_config_trains_and_checkpoints(tmp_path):
     cfg = dataclasses.replace(small_cfg("config2", minibatch_size=32), checkpoint_every_updates=1)
     tr, ts, hist = trainer.train(cfg, tmp_path / "run", num_updates=2, progress_line=False)

@@ -22,8 +22,11 @@ Python only runs between updates (logging, checkpoints); nothing Python runs ins
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
+import signal
+import threading
 import time
 from pathlib import Path
 from typing import Any, Callable
@@ -282,26 +285,27 @@ def build(cfg: TrainConfig, devices=None, env=None, members: int = 1, varying=()
                          carry=carry, key=key, update=ts.update + 1)
         return new, metrics
 
+    def guarded(ts, values=None, active=True):
+        """The update, applied only where its loss and new parameters are finite (and the member is active):
+        otherwise the state stays the one before it; ``finite_loss`` / ``finite_params`` say which failed."""
+        new, metrics = update_local(ts, values)
+        loss_ok = jnp.isfinite(metrics["total_loss"])
+        params_ok = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(new.params)]))
+        keep = active & loss_ok & params_ok
+        new = jax.tree.map(lambda n, o: jnp.where(keep, n, o), new, ts)
+        return new, {**metrics, "finite_loss": loss_ok.astype(jnp.float32),
+                     "finite_params": params_ok.astype(jnp.float32)}
+
     init_fn = jax.jit(jax.shard_map(init_local, mesh=mesh, in_specs=P(), out_specs=_specs(), check_vma=False))
     if members > 1:
         # the members' initial states are the single runs' ones, stacked (a vmapped init program hung
         # intermittently on the CPU; docs/performance.md, "Populations of seeds")
         init_one = init_fn
         init_fn = lambda keys: stack_members([init_one(k) for k in keys], mesh, spec)
-        update_one = update_local
-
-        def update_member(ts, values, active):
-            new, metrics = update_one(ts, values)
-            finite = jnp.isfinite(metrics["total_loss"]) & jnp.all(jnp.stack(
-                [jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(new.params)]))
-            keep = active & finite      # a stopped or failing member keeps its state
-            new = jax.tree.map(lambda n, o: jnp.where(keep, n, o), new, ts)
-            return new, {**metrics, "finite": finite.astype(jnp.float32)}
-        update_local = jax.vmap(update_member)
-        in_specs = (spec, P(), P())
+        step_fn, in_specs = jax.vmap(guarded), (spec, P(), P())
     else:
-        in_specs = (spec,)
-    update_fn = jax.jit(jax.shard_map(update_local, mesh=mesh, in_specs=in_specs, out_specs=(spec, P()),
+        step_fn, in_specs = (lambda ts: guarded(ts)), (spec,)
+    update_fn = jax.jit(jax.shard_map(step_fn, mesh=mesh, in_specs=in_specs, out_specs=(spec, P()),
                                       check_vma=False),
                         donate_argnums=0)
     return Trainer(cfg, env_w, raw_env, nets, optimizer, mesh, spec, init_fn, update_fn, int(members), varying)
@@ -344,6 +348,41 @@ def checkpoint_meta(trainer: Trainer) -> dict:
     """What a checkpoint's JSON holds beside the arrays: enough to rebuild the policy without the env."""
     return {"train_config": trainer.cfg.to_dict(), "observation_size": int(trainer.raw_env.observation_size),
             "action_size": int(trainer.raw_env.action_size), "samples_per_update": trainer.cfg.ppo.samples_per_update}
+
+
+class NonFiniteError(RuntimeError):
+    """A training update produced a non-finite loss or parameters (nothing of it was applied)."""
+
+
+class Interrupted(RuntimeError):
+    """SIGINT or SIGTERM during training: the last finished update was checkpointed and the run stopped."""
+
+
+@contextlib.contextmanager
+def _stop_on_signals():
+    """While training: SIGINT / SIGTERM set ``flag["signal"]`` (checked between updates) instead of raising
+    inside an update, whose input state is donated to it. Only in the main thread (signals need it)."""
+    flag = {"signal": None}
+    if threading.current_thread() is not threading.main_thread():
+        yield flag
+        return
+    old = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+    def handler(signum, _frame):
+        flag["signal"] = signal.Signals(signum).name
+    for sig in old:
+        signal.signal(sig, handler)
+    try:
+        yield flag
+    finally:
+        for sig, h in old.items():
+            signal.signal(sig, h)
+
+
+def non_finite(metrics) -> list[str]:
+    """Per member (a list of one for a single run): "" if the update was finite, else what was not."""
+    loss, params = (np.ravel(metrics[k]) for k in ("finite_loss", "finite_params"))
+    return [" and ".join(w for w, ok in (("loss", lo), ("parameters", pa)) if not ok) for lo, pa in zip(loss, params)]
 
 
 def fmt_duration(s: float) -> str:
@@ -443,52 +482,68 @@ def train(cfg, run_dir: str | Path | None, *, resume: bool = False, num_updates:
                               {**checkpoint_meta(trainer), "train_config": member_cfgs[i].to_dict()},
                               cfg.keep_checkpoints)
 
-    for u in range(start_update, last):
-        if cfgs:
-            ts, metrics = trainer.update_fn(ts, values, jnp.asarray(active))
-        else:
-            ts, metrics = trainer.update_fn(ts)
-        metrics = jax.device_get(metrics)
-        now = time.perf_counter()
-        if t_first is None:
-            t_first = now
-        done_updates = u + 1
-        env_steps = done_updates * p.samples_per_update
-        # steps/s over the updates after the first (the first includes compilation), all members together
-        timed = done_updates - start_update - 1
-        sps = timed * p.samples_per_update * M / (now - t_first) if timed > 0 else float("nan")
-        eta = (last - done_updates) * p.samples_per_update * M / sps if timed > 0 else float("nan")
-        if cfgs:
-            failed = [i for i in range(M) if active[i] and not metrics["finite"][i]]
-            for i in failed:
-                active[i] = False
-                reason = f"non-finite loss or parameters in update {done_updates}"
-                log(f"member {names[i]} stopped: {reason}; its state stays at update {done_updates - 1} "
-                    f"(saved); the other members go on")
-                save([i], done_updates - 1)
-                if dirs[i] is not None:
-                    pop_lib.mark_stopped(dirs[i], done_updates - 1, reason)
-            if not active.any():
-                log("every member stopped")
-                break
-        for i in range(M):
-            if not active[i]:
-                continue
-            row = {"update": done_updates, "env_steps": env_steps, "wall_s": now - t_start, "steps_per_s": sps,
-                   **{k: float(np.ravel(v)[i]) for k, v in metrics.items() if k != "finite"}}
-            history[i].append(row)
-            if loggers[i] is not None:
-                loggers[i].write(row)
-            if progress_line and (done_updates % cfg.log_every_updates == 0 or done_updates == last):
-                who = f"{names[i]} | " if cfgs else ""
-                log(who + runlog.progress_line(row, last, p.samples_per_update, eta))
-        if cfg.checkpoint_every_updates and done_updates % cfg.checkpoint_every_updates == 0 \
-                and done_updates != last:
-            save([i for i in range(M) if active[i]], done_updates)
+    def close_loggers(**summary):
+        for lg in loggers:
+            if lg is not None:
+                lg.close(total_wall_s=time.perf_counter() - t_start,
+                         first_update_s=(t_first - t_loop0) if t_first else None, members=M, **summary)
+
+    with _stop_on_signals() as stop:
+        for u in range(start_update, last):
+            if cfgs:
+                ts, metrics = trainer.update_fn(ts, values, jnp.asarray(active))
+            else:
+                ts, metrics = trainer.update_fn(ts)
+            metrics = jax.device_get(metrics)
+            now = time.perf_counter()
+            if t_first is None:
+                t_first = now
+            done_updates = u + 1
+            env_steps = done_updates * p.samples_per_update
+            # steps/s over the updates after the first (the first includes compilation), all members together
+            timed = done_updates - start_update - 1
+            sps = timed * p.samples_per_update * M / (now - t_first) if timed > 0 else float("nan")
+            eta = (last - done_updates) * p.samples_per_update * M / sps if timed > 0 else float("nan")
+            bad = non_finite(metrics)
+            if not cfgs and bad[0]:
+                close_loggers(stopped=f"non-finite {bad[0]} in update {done_updates}")
+                raise NonFiniteError(f"update {done_updates}: non-finite {bad[0]}; the update was not applied and "
+                                     f"the run stopped" + (f"; its last checkpoint ({ckpt_dirs[0]}, update "
+                                     f"{ckpt_lib.latest_step(ckpt_dirs[0])}) is kept" if ckpt_dirs[0] is not None
+                                     and ckpt_lib.latest_step(ckpt_dirs[0]) is not None else ""))
+            if cfgs:
+                failed = [i for i in range(M) if active[i] and bad[i]]
+                for i in failed:
+                    active[i] = False
+                    reason = f"non-finite {bad[i]} in update {done_updates}"
+                    log(f"member {names[i]} stopped: {reason}; its state stays at update {done_updates - 1} "
+                        f"(saved); the other members go on")
+                    save([i], done_updates - 1)
+                    if dirs[i] is not None:
+                        pop_lib.mark_stopped(dirs[i], done_updates - 1, reason)
+                if not active.any():
+                    log("every member stopped")
+                    break
+            for i in range(M):
+                if not active[i]:
+                    continue
+                row = {"update": done_updates, "env_steps": env_steps, "wall_s": now - t_start, "steps_per_s": sps,
+                       **{k: float(np.ravel(v)[i]) for k, v in metrics.items() if not k.startswith("finite_")}}
+                history[i].append(row)
+                if loggers[i] is not None:
+                    loggers[i].write(row)
+                if progress_line and (done_updates % cfg.log_every_updates == 0 or done_updates == last):
+                    who = f"{names[i]} | " if cfgs else ""
+                    log(who + runlog.progress_line(row, last, p.samples_per_update, eta))
+            periodic = bool(cfg.checkpoint_every_updates) and done_updates % cfg.checkpoint_every_updates == 0
+            if (periodic or stop["signal"]) and done_updates != last:
+                save([i for i in range(M) if active[i]], done_updates)
+            if stop["signal"] and done_updates != last:
+                close_loggers(stopped=f"{stop['signal']} at update {done_updates}")
+                raise Interrupted(f"{stop['signal']} at update {done_updates}: checkpoint of update "
+                                  f"{done_updates} written"
+                                  + (f"; continue with `python train.py --resume {run_dir}`" if run_dir else ""))
     if last > start_update:
         save([i for i in range(M) if active[i]], last)
-    for lg in loggers:
-        if lg is not None:
-            lg.close(total_wall_s=time.perf_counter() - t_start,
-                     first_update_s=(t_first - t_loop0) if t_first else None, members=M)
+    close_loggers()
     return trainer, ts, (history if cfgs else history[0])
