@@ -155,6 +155,11 @@ def main(argv=None) -> int:
         population.record(run_dir, cfgs)
 
     from mjx_biped.ppo.curves import plot_curves
+    if preset == "cpu-smoke" and cfgs[0].env == "biped":
+        print("note: --preset cpu-smoke checks the pipeline in a few minutes and does not learn to walk; "
+              "--preset cpu trains a walking policy on a CPU (about an hour on 2 cores), a GPU's default preset "
+              "in minutes")
+    print("compiling the training update (the first progress line comes after it)", flush=True)
     done = []
     for k, group in enumerate(groups):
         cfg = group[0]
@@ -184,6 +189,10 @@ def main(argv=None) -> int:
             return 130
         done += [population.member_dir(run_dir, c) for c in group] if is_population else [run_dir]
     print("done: " + "; ".join(f"{d} (training curve {plot_curves(d)})" for d in done))
+    print(f"next: python -m mjx_biped.ppo.policy export {done[0]} assets/checkpoints/NAME   (a small policy-only "
+          f"checkpoint), then python eval.py --checkpoint {done[0]} --demos walk   (the walk test with imitation)")
+    if preset == "cpu-smoke" and cfgs[0].env == "biped":
+        print("note: a cpu-smoke policy does not walk (use --preset cpu on a CPU)")
     return 0
 
 

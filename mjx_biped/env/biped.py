@@ -39,6 +39,7 @@ from typing import Optional
 import jax
 import jax.numpy as jnp
 import numpy as np
+from mjx_biped import _quiet_warp  # noqa: F401  (before brax / mujoco.mjx: silences Warp's probe)
 from brax.envs.base import Env, State
 from mujoco import mjx
 

@@ -19,6 +19,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+from mjx_biped import _quiet_warp  # noqa: F401  (before brax / mujoco.mjx: silences Warp's probe)
 from brax.training.acme import running_statistics, specs
 
 from mjx_biped import ASSETS_DIR

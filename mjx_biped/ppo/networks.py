@@ -23,6 +23,7 @@ from typing import Any, Callable, Sequence
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+from mjx_biped import _quiet_warp  # noqa: F401  (before brax / mujoco.mjx: silences Warp's probe)
 from brax.training import distribution as brax_distribution
 from brax.training.acme import running_statistics
 from brax.training.agents.ppo import networks as brax_ppo_networks

@@ -36,6 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
+from mjx_biped import _quiet_warp  # noqa: F401  (before brax / mujoco.mjx: silences Warp's probe)
 from brax.training.acme import running_statistics, specs
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
