@@ -55,3 +55,20 @@ def write_run_info(path, config: dict, seed: int | None = None) -> Path:
     tmp.write_text(json.dumps({"config": config, "seed": seed, **run_info()}, indent=2, default=str))
     tmp.replace(path)
     return path
+
+
+def check_not_shipped(path, replace_shipped: bool, flag: str = "--replace-shipped") -> Path:
+    """``path`` unless it is an existing file under the shipped ``assets/`` and ``replace_shipped`` is off:
+    commands that write data default to new files under ``runs/`` and replace a shipped asset only when asked."""
+    from mjx_biped import ASSETS_DIR
+    path = Path(path)
+    inside = path.resolve().is_relative_to(Path(ASSETS_DIR).resolve())
+    if inside and path.exists() and not replace_shipped:
+        raise FileExistsError(f"{path} is a shipped asset; pass {flag} to replace it, or write elsewhere (--out)")
+    return path
+
+
+def default_output(stem: str, suffix: str) -> Path:
+    """A new output path runs/<stem>-<UTC time><suffix> (what data-writing commands default to)."""
+    stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    return Path("runs") / f"{stem}-{stamp}{suffix}"

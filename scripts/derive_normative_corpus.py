@@ -6,6 +6,9 @@
 
 With ``--from-originals`` the compact file ``assets/gait/schwartz2008_normative.npz`` is rewritten from
 ``Schwartz2008.json`` + ``Original-Schwartz2008.xls`` (needs xlrd). The corpus is deterministic for a seed.
+Outputs default to new files under ``runs/gait/``; shipped files under ``assets/`` (the embedded corpus
+``--out assets/gait/normative_corpus.npz``, its figure, the compact file) are replaced only with
+``--replace-shipped``.
 """
 
 from __future__ import annotations
@@ -22,7 +25,6 @@ from mjx_biped.gait import normative
 from mjx_biped.gait.conventions import GAIT_JOINTS
 from mjx_biped.gait.cycles import N_SAMPLES, GaitCorpus
 
-FIGURE_PATH = normative.CORPUS_PATH.with_suffix(".png")
 
 
 def plot_corpus(corpus: GaitCorpus, norm: normative.NormativeGait, path: Path) -> Path:
@@ -76,15 +78,31 @@ def main(argv=None) -> int:
     ap.add_argument("--from-originals", nargs="?", const=str(normative.ORIGINALS_DIR), metavar="DIR",
                     help=f"re-read Schwartz2008.json + Original-Schwartz2008.xls in DIR "
                          f"(default {normative.ORIGINALS_DIR}) and rewrite --normative")
-    ap.add_argument("--normative", type=Path, default=normative.NORMATIVE_PATH, help="compact normative file")
-    ap.add_argument("--out", type=Path, default=normative.CORPUS_PATH, help="corpus file to write")
-    ap.add_argument("--figure", type=Path, default=FIGURE_PATH, help="figure to write")
+    ap.add_argument("--normative", type=Path, default=normative.NORMATIVE_PATH,
+                    help="compact normative file (read; rewritten by --from-originals)")
+    ap.add_argument("--out", type=Path, default=None,
+                    help="corpus file to write (default: a new runs/gait/normative_corpus-<UTC>.npz; the shipped "
+                         f"{normative.CORPUS_PATH.name} only with --replace-shipped)")
+    ap.add_argument("--figure", type=Path, default=None, help="figure to write (default: beside --out)")
+    ap.add_argument("--replace-shipped", action="store_true",
+                    help="allow --out, --figure and --from-originals to replace shipped files under assets/")
     ap.add_argument("--no-figure", action="store_true", help="skip the figure")
     ap.add_argument("--seed", type=int, default=defaults.seed)
     ap.add_argument("--n-subjects", type=int, default=defaults.n_subjects)
     ap.add_argument("--cycles-per-class", type=int, default=defaults.cycles_per_class)
     args = ap.parse_args(argv)
 
+    from mjx_biped.provenance import check_not_shipped, default_output
+    try:
+        args.out = check_not_shipped(args.out or default_output("gait/normative_corpus", ".npz"),
+                                     args.replace_shipped)
+        args.figure = check_not_shipped(args.figure or args.out.with_suffix(".png"), args.replace_shipped)
+        if args.from_originals:
+            check_not_shipped(args.normative, args.replace_shipped)
+    except FileExistsError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    args.out.parent.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     try:
         if args.from_originals:

@@ -1,6 +1,10 @@
-"""Train a gait generator and write it where the environment loads it.
+"""Train a gait generator.
 
-    python -m mjx_biped.gait.train [--corpus FILE.npz] [--out assets/gait/generator.msgpack] [--seed 0]
+    python -m mjx_biped.gait.train [--corpus FILE.npz] [--out FILE.msgpack] [--seed 0]
+    python -m mjx_biped.gait.train --out assets/gait/generator.msgpack --replace-shipped   # the one env loads
+
+By default it writes a new ``runs/gait/generator-<UTC>.msgpack``; the shipped generator is replaced only with
+``--replace-shipped``.
 
 Defaults: the shipped synthetic-from-normative corpus and the paper's best architecture (2 x 512 ReLU,
 Adam 1e-4, batch 64, early stopping). Subjects are split three ways: ``test`` (reported by
@@ -68,12 +72,22 @@ def plot_curve(result, path: Path, title: str):
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--corpus", type=Path, default=DEFAULT_CORPUS)
-    p.add_argument("--out", type=Path, default=DEFAULT_GENERATOR)
+    p.add_argument("--out", type=Path, default=None,
+                   help=f"generator file to write (default: a new runs/gait/generator-<UTC>.msgpack; the shipped "
+                        f"{DEFAULT_GENERATOR.name} only with --replace-shipped)")
+    p.add_argument("--replace-shipped", action="store_true",
+                   help="allow --out to replace a shipped file under assets/")
     p.add_argument("--seed", type=int, default=0)
     for f in dataclasses.fields(GeneratorConfig):
         p.add_argument("--" + f.name.replace("_", "-"), type=type(f.default), default=f.default)
     args = p.parse_args(argv)
     config = GeneratorConfig(**{f.name: getattr(args, f.name) for f in dataclasses.fields(GeneratorConfig)})
+    from mjx_biped.provenance import check_not_shipped, default_output
+    try:
+        args.out = check_not_shipped(args.out or default_output("gait/generator", ".msgpack"), args.replace_shipped)
+    except FileExistsError as e:
+        p.error(str(e))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
     gen, result = train_generator(args.corpus, config, args.seed)
     gen.save(args.out)
     write_run_info(args.out.with_name(args.out.name + ".run.json"), dataclasses.asdict(config), args.seed)
