@@ -192,3 +192,21 @@ def test_derivation_is_deterministic_and_reproduces_shipped_file(corpus, norm):
     np.testing.assert_allclose(shipped.cycles_rad, corpus.cycles_rad, atol=1e-6)
     np.testing.assert_allclose(shipped.period_s, corpus.period_s, rtol=1e-6)
     np.testing.assert_array_equal(shipped.subject, corpus.subject)
+
+
+def test_data_writing_commands_do_not_replace_shipped_assets_by_default(tmp_path, capsys):
+    import sys
+    from pathlib import Path
+    from mjx_biped import ASSETS_DIR
+    from mjx_biped.provenance import check_not_shipped
+    shipped = ASSETS_DIR / "gait" / "normative_corpus.npz"
+    with pytest.raises(FileExistsError, match="shipped asset; pass --replace-shipped"):
+        check_not_shipped(shipped, replace_shipped=False)
+    assert check_not_shipped(shipped, replace_shipped=True) == shipped
+    assert check_not_shipped(tmp_path / "x.npz", replace_shipped=False) == tmp_path / "x.npz"
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "scripts"))
+    import derive_normative_corpus as derive
+    before = shipped.read_bytes()
+    assert derive.main(["--out", str(shipped), "--no-figure"]) == 2
+    assert "shipped asset" in capsys.readouterr().err and shipped.read_bytes() == before
+    assert derive.main(["--out", str(tmp_path / "c.npz"), "--no-figure"]) == 0 and (tmp_path / "c.npz").is_file()
