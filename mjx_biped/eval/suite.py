@@ -305,13 +305,14 @@ def _static_env(ecfg) -> str:
 def varying_fields(ecfgs) -> tuple[str, ...]:
     """The member-data fields whose values differ between these environment configs."""
     from mjx_biped.env.config import MEMBER_DATA_FIELDS
-    d0 = ecfgs[0].to_dict()
-    return tuple(f for f in MEMBER_DATA_FIELDS if any(np.any(np.asarray(e.to_dict()[f]) != np.asarray(d0[f]))
-                                                      for e in ecfgs[1:]))
+    from mjx_biped.ppo.population import differing_fields
+    return differing_fields(ecfgs, MEMBER_DATA_FIELDS)
 
 
 def member_values(ecfgs, fields) -> dict:
-    return {f: np.stack([np.asarray(getattr(e, f)) for e in ecfgs]) for f in fields}
+    """The ``fields`` of each policy's environment config, stacked (the rows of ``Rollout.run_many``'s values)."""
+    from mjx_biped.ppo.population import stacked_values
+    return stacked_values(ecfgs, fields)
 
 
 def batch_groups(policies) -> list[list[int]]:

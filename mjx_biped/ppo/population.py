@@ -88,22 +88,31 @@ def check_members(cfgs) -> None:
                               f"not member data: they need separate programs (population.groups)")
 
 
+def differing_fields(env_cfgs, fields) -> tuple[str, ...]:
+    """Those of ``fields`` whose values differ between these environment configs."""
+    first = env_cfgs[0]
+    return tuple(f for f in fields
+                 if any(np.any(np.asarray(getattr(e, f)) != np.asarray(getattr(first, f))) for e in env_cfgs[1:]))
+
+
+def stacked_values(env_cfgs, fields) -> dict[str, np.ndarray]:
+    """``fields`` of each environment config, stacked on a leading axis (float32, or bool for switches)."""
+    out = {}
+    for f in fields:
+        v = np.stack([np.asarray(getattr(e, f)) for e in env_cfgs])
+        out[f] = v if v.dtype == bool else v.astype(np.float32)
+    return out
+
+
 def varying_fields(cfgs) -> tuple[str, ...]:
     """The member-data fields whose values differ between the members (the program's per-member inputs)."""
     _, data_fields = env_config_class(cfgs[0].env)
-    envs = [env_config(c) for c in cfgs]
-    return tuple(f for f in data_fields
-                 if any(np.any(np.asarray(getattr(e, f)) != np.asarray(getattr(envs[0], f))) for e in envs[1:]))
+    return differing_fields([env_config(c) for c in cfgs], data_fields)
 
 
 def member_values(cfgs, fields) -> dict[str, np.ndarray]:
-    """``fields`` of every member's environment config, stacked on a leading member axis (float32 or bool)."""
-    envs = [env_config(c) for c in cfgs]
-    out = {}
-    for f in fields:
-        v = np.stack([np.asarray(getattr(e, f)) for e in envs])
-        out[f] = v if v.dtype == bool else v.astype(np.float32)
-    return out
+    """``fields`` of every member's environment config, stacked on a leading member axis."""
+    return stacked_values([env_config(c) for c in cfgs], fields)
 
 
 # ------------------------------------------------------------------------------------------- the directory
