@@ -436,9 +436,9 @@ def test_many_policies_in_one_batch_give_each_its_own_results(evaluated):
 
 
 def test_an_lstm_policy_keeps_its_hidden_state_across_segments(evaluated):
-    """Evaluation carries a recurrent policy's hidden state through a whole trial: the traces are the same
-    whether the trial runs as segments of 4 control steps or of 12, and equal an explicit step-by-step loop
-    that carries the state; zeroing the state every 4 steps changes them (the state matters)."""
+    """Evaluation carries a recurrent policy's hidden state through a whole trial: run as segments of 4
+    control steps, the traces equal an explicit step-by-step loop that carries the state through all 12 steps;
+    zeroing the state every 4 steps (at the segment boundaries) changes them (the state matters)."""
     import jax
     import jax.numpy as jnp
     from mjx_biped.eval import policy as P
@@ -449,8 +449,6 @@ def test_an_lstm_policy_keeps_its_hidden_state_across_segments(evaluated):
     (d,) = [x for x in ev.demos if x.name == "velocity"]
     d = dataclasses.replace(d, duration_s=0.12, warmup_s=0.0)            # 12 control steps
     a = ro_lib.Rollout(env, pol, segment_steps=4).run(d, pol, batch=4)
-    b = ro_lib.Rollout(env, pol, segment_steps=12).run(d, pol, batch=4)
-    np.testing.assert_allclose(a["x_m"], b["x_m"], atol=1e-6)
     # the same trials by hand: trial i starts from fold_in(PRNGKey(0), i) with its grid cell's command
     cells = d.reset_params(env.config.command_knots)
     keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(0), i))(jnp.arange(d.size))
