@@ -325,6 +325,28 @@ def test_corpus_cli_fails_when_nothing_read(tmp_path):
     assert "S09_C2_01.c3d" in r.stdout + r.stderr and not (tmp_path / "c.npz").exists()
 
 
+def test_corpus_cli_reads_only_the_datasets_layout(tmp_path, walking, capsys):
+    """A directory without the layout <subject>/<subject>_C<k>_<nn>.c3d (e.g. test leftovers) is refused;
+    in a dataset, files outside the layout are listed with the reason and not read."""
+    from mjx_biped.gait import corpus
+    junk = tmp_path / "junk"
+    (junk / "a" / "b").mkdir(parents=True)
+    shutil.copy(walking[0], junk / "walk.c3d")                      # no subject folder
+    shutil.copy(walking[0], junk / "a" / "b" / "S01_C1_01.c3d")     # too deep
+    assert corpus.main(["--schreiber", str(junk), "--out", str(tmp_path / "j.npz")]) == 2
+    err = capsys.readouterr().err
+    assert "no walking trial in the dataset's layout <subject>/<subject>_C<k>_<nn>.c3d" in err
+    assert "walk.c3d" in err and "not in a subject folder" in err and not (tmp_path / "j.npz").exists()
+    ds = tmp_path / "ds"
+    _dataset(ds, walking[0])
+    shutil.copy(walking[0], ds / "S02" / "S01_C3_01.c3d")            # another subject's file in S02/
+    by_subject, _, others, _ = corpus.find_trials(ds)
+    assert {k: [f.name for f in v] for k, v in by_subject.items()} == {
+        "S01": ["S01_C3_01.c3d", "S01_C3_02.c3d"], "S02": ["S02_C1_01.c3d"]}
+    assert [(f.name, why) for f, why in others] == [
+        ("S01_C3_01.c3d", "subject prefix 'S01' differs from its folder 'S02'")]
+
+
 # --------------------------------------------------------------------------------------------------
 # (b) the real Vicon file (a jump)
 # --------------------------------------------------------------------------------------------------

@@ -2,8 +2,10 @@
 
     python -m mjx_biped.gait.corpus --schreiber DIR --out FILE.npz [--cutoff-hz 5] [--rate-hz 10]
 
-Walks ``DIR`` (recursively) for walking trials ``<subject>/<subject>_C<k>_<nn>.c3d``; the subject id is the
-folder's name, the trial id the file stem. Static trials (``*_ST.c3d``) are not walking trials and are
+Reads the dataset's layout only: walking trials ``DIR/<subject>/<subject>_C<k>_<nn>.c3d`` (the file's subject
+prefix equal to its folder's name, the folder directly in ``DIR``); the subject id is the folder's name, the
+trial id the file stem. Any other ``.c3d`` file under ``DIR`` is listed with the reason it was left out, and a
+directory holding no trial in that layout is refused (exit status 2). Static trials (``*_ST.c3d``) are not walking trials and are
 ignored (``--static-ankle-offset`` uses them for the ankle zero). Every trial goes through
 :func:`mjx_biped.gait.c3d.read_gait_trial`; a trial that fails is reported with its reason and skipped,
 never aborting the build. Prints per-subject progress and a count summary, writes a
@@ -35,20 +37,32 @@ def _natural(s: str):
     return [int(x) if x.isdigit() else x.lower() for x in re.split(r"(\d+)", s)]
 
 
-def find_trials(root: Path) -> tuple[dict[str, list[Path]], list[Path], list[Path], dict[str, Path]]:
-    """(trials by subject folder, static trials, other .c3d files, static trial by subject)."""
+LAYOUT = "<subject>/<subject>_C<k>_<nn>.c3d"
+
+
+def find_trials(root: Path) -> tuple[dict[str, list[Path]], list[Path], list[tuple[Path, str]], dict[str, Path]]:
+    """(trials by subject folder, static trials, [(other .c3d file, why it was left out)], static trial by
+    subject), in the dataset's layout ``LAYOUT`` directly under ``root``."""
     trials: dict[str, list[Path]] = defaultdict(list)
     statics, others, static_by_subject = [], [], {}
+    root = Path(root)
     for f in sorted(root.rglob("*"), key=lambda x: _natural(str(x))):
         if not f.is_file() or f.suffix.lower() != ".c3d":
+            continue
+        if f.parent.parent != root:
+            others.append((f, f"not in a subject folder directly under {root} (expected {LAYOUT})"))
             continue
         if STATIC_RE.search(f.name):
             statics.append(f)
             static_by_subject.setdefault(f.parent.name, f)
-        elif TRIAL_RE.match(f.name):
-            trials[f.parent.name].append(f)
+            continue
+        m = TRIAL_RE.match(f.name)
+        if m is None:
+            others.append((f, "name is not <subject>_C<k>_<nn>.c3d"))
+        elif m["subject"].lower() != f.parent.name.lower():
+            others.append((f, f"subject prefix {m['subject']!r} differs from its folder {f.parent.name!r}"))
         else:
-            others.append(f)
+            trials[f.parent.name].append(f)
     return dict(sorted(trials.items(), key=lambda kv: _natural(kv[0]))), statics, others, static_by_subject
 
 
@@ -61,8 +75,8 @@ def build(root: Path, config: GaitConfig, *, static_offset: bool = False, out=sy
     n_found = sum(len(v) for v in by_subject.values())
     say(f"{root}: {n_found} walking trials of {len(by_subject)} subjects, "
         f"static trials ignored: {len(statics)}" + (f", other .c3d files ignored: {len(others)}" if others else ""))
-    for f in others:
-        say(f"  ignored (name is not <subject>_C<k>_<nn>.c3d): {f}")
+    for f, why in others:
+        say(f"  ignored ({why}): {f}")
     good, skipped, offsets = [], [], {}
     n_rejected = 0
     for subject, files in by_subject.items():
@@ -128,6 +142,12 @@ def main(argv=None) -> int:
                             max_gap_s=args.max_gap_s)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
+        return 2
+    by_subject, _, others, _ = find_trials(args.schreiber)
+    if not by_subject:
+        print(f"error: {args.schreiber} holds no walking trial in the dataset's layout {LAYOUT} (a local copy of "
+              f"the Schreiber & Moissenet 2019 dataset is expected); {len(others)} other .c3d file(s)"
+              + "".join(f"\n  {f}: {why}" for f, why in others[:10]), file=sys.stderr)
         return 2
     good, skipped, counts = build(args.schreiber, config, static_offset=args.static_ankle_offset)
     print(f"summary: trials found: {counts['n_trials_found']}, trials read: {counts['n_trials_read']}, "
