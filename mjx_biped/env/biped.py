@@ -32,7 +32,6 @@ termination), ``time_s``, ``speed_cmd_mps``, ``speed_knots_mps``, ``ramp_rad``, 
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 from typing import Optional
 
@@ -49,7 +48,7 @@ from mjx_biped import mjx_solver
 from mjx_biped import terrain as terrain_lib
 from mjx_biped.env import observation as obs_lib
 from mjx_biped.env import rewards as rew
-from mjx_biped.env.config import MEMBER_DATA_FIELDS, EnvConfig, with_member_values
+from mjx_biped.env.config import MEMBER_DATA_FIELDS, EnvConfig, env_with_member_values
 from mjx_biped.gait import fourier
 from mjx_biped.gait import reference as ref_lib
 
@@ -117,12 +116,7 @@ class BipedEnv(Env):
     def with_member_values(self, values: dict) -> "BipedEnv":
         """This environment with the config fields in ``values`` (``config.MEMBER_DATA_FIELDS`` only) set to
         (traced) arrays: one population member's numbers inside a program shared by members."""
-        bad = sorted(set(values) - set(MEMBER_DATA_FIELDS))
-        if bad:
-            raise ValueError(f"fields {bad} are not member data (config.MEMBER_DATA_FIELDS: {MEMBER_DATA_FIELDS})")
-        env = copy.copy(self)
-        env.config = with_member_values(self.config, values)
-        return env
+        return env_with_member_values(self, values, MEMBER_DATA_FIELDS)
 
     # ------------------------------------------------------------------ Brax Env properties
     @property

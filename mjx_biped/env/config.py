@@ -229,6 +229,17 @@ MEMBER_DATA_FIELDS = (
 )
 
 
+def env_with_member_values(env, values: dict, data_fields):
+    """A shallow copy of ``env`` whose ``config`` holds ``values`` (fields of ``data_fields`` only; see
+    ``with_member_values``): one population member's numbers inside a program shared by members."""
+    bad = sorted(set(values) - set(data_fields))
+    if bad:
+        raise ValueError(f"fields {bad} are not member data (member-data fields: {tuple(data_fields)})")
+    new = copy.copy(env)
+    new.config = with_member_values(env.config, values)
+    return new
+
+
 def with_member_values(config, values: dict):
     """A copy of a frozen config dataclass whose fields in ``values`` hold the given (possibly traced) arrays.
 

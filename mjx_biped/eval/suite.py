@@ -298,8 +298,8 @@ class Evaluator:
 
 def _static_env(ecfg) -> str:
     from mjx_biped.env.config import MEMBER_DATA_FIELDS
-    return json.dumps({k: v for k, v in ecfg.to_dict().items() if k not in MEMBER_DATA_FIELDS}, sort_keys=True,
-                      default=str)
+    from mjx_biped.ppo.population import static_env
+    return json.dumps(static_env(ecfg, MEMBER_DATA_FIELDS), sort_keys=True, default=str)
 
 
 def varying_fields(ecfgs) -> tuple[str, ...]:

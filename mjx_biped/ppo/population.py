@@ -53,11 +53,16 @@ def member_dir(run_dir, cfg: TrainConfig) -> Path:
     return Path(run_dir) / cfg.name / f"seed{cfg.seed}"
 
 
+def static_env(env_cfg, data_fields) -> dict:
+    """An environment config's fields but its member-data fields: what must be equal to share a program."""
+    return {k: v for k, v in dataclasses.asdict(env_cfg).items() if k not in data_fields}
+
+
 def static_part(cfg: TrainConfig) -> str:
     """What the members of one program must share, as a canonical string: the whole TrainConfig but its name,
     seed and the environment's member-data fields."""
     _, data_fields = env_config_class(cfg.env)
-    env = {k: v for k, v in dataclasses.asdict(env_config(cfg)).items() if k not in data_fields}
+    env = static_env(env_config(cfg), data_fields)
     rest = dataclasses.replace(cfg, name="", seed=0, env_overrides={}).to_dict()
     return json.dumps([env, rest], sort_keys=True, default=str)
 

@@ -11,7 +11,6 @@ ablation switches of the biped's config (``rsi``, ``imitation_reward``, ``refere
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 
 import jax
@@ -19,7 +18,7 @@ import jax.numpy as jnp
 from mjx_biped import _quiet_warp  # noqa: F401  (before brax / mujoco.mjx: silences Warp's probe)
 from brax.envs.base import Env, State
 
-from mjx_biped.env.config import with_member_values
+from mjx_biped.env.config import env_with_member_values
 
 
 @dataclasses.dataclass(frozen=True)
@@ -44,12 +43,7 @@ class ToyEnv(Env):
         self.episode_length = self.config.episode_length
 
     def with_member_values(self, values: dict) -> "ToyEnv":
-        bad = sorted(set(values) - set(MEMBER_DATA_FIELDS))
-        if bad:
-            raise ValueError(f"fields {bad} are not member data (toy_env.MEMBER_DATA_FIELDS: {MEMBER_DATA_FIELDS})")
-        env = copy.copy(self)
-        env.config = with_member_values(self.config, values)
-        return env
+        return env_with_member_values(self, values, MEMBER_DATA_FIELDS)
 
     @property
     def observation_size(self) -> int:

@@ -42,6 +42,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
 from mjx_biped.ppo import checkpoint as ckpt_lib
 from mjx_biped.ppo import losses as loss_lib
+from mjx_biped.ppo import population as pop_lib
 from mjx_biped.ppo import rollout as rollout_lib
 from mjx_biped.ppo import schedules
 from mjx_biped.ppo.configs import ConfigError, TrainConfig, validate
@@ -63,10 +64,7 @@ class TrainState:
 
 # --------------------------------------------------------------------------------------------- environment
 def env_config_fields(env_name: str) -> tuple[type, set[str]]:
-    if env_name == "toy":
-        from mjx_biped.ppo.toy_env import ToyEnvConfig as C
-    else:
-        from mjx_biped.env.config import EnvConfig as C
+    C, _ = pop_lib.env_config_class(env_name)
     return C, {f.name for f in dataclasses.fields(C)}
 
 
@@ -407,7 +405,6 @@ def train(cfg, run_dir: str | Path | None, *, resume: bool = False, num_updates:
     A population's member ``<name>`` / seed k writes ``run_dir/<name>/seed<k>`` (``population.member_dir``);
     the returned state has a leading member axis and the rows are one list per member.
     """
-    from mjx_biped.ppo import population as pop_lib
     from mjx_biped.ppo import runlog
 
     t_start = time.perf_counter()
