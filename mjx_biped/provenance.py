@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 
 PACKAGES = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "brax", "flax", "optax", "orbax-checkpoint", "numpy",
-            "scipy", "ezc3d", "pybullet")
+            "scipy", "ezc3d", "evosax", "pybullet")
 
 
 def package_versions() -> dict[str, str]:

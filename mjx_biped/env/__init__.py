@@ -2,6 +2,6 @@
 
 from mjx_biped.env.config import EnvConfig, REWARD_PRESETS
 from mjx_biped.env.observation import OBS_LAYOUT, OBS_SIZE, OBS_SLICES
-from mjx_biped.env.biped import BipedEnv
+from mjx_biped.env.biped import BipedEnv, LinearFeedback
 
-__all__ = ["BipedEnv", "EnvConfig", "REWARD_PRESETS", "OBS_LAYOUT", "OBS_SIZE", "OBS_SLICES"]
+__all__ = ["BipedEnv", "LinearFeedback", "EnvConfig", "REWARD_PRESETS", "OBS_LAYOUT", "OBS_SIZE", "OBS_SLICES"]

@@ -33,7 +33,7 @@ termination), ``time_s``, ``speed_cmd_mps``, ``speed_knots_mps``, ``ramp_rad``, 
 from __future__ import annotations
 
 import dataclasses
-from typing import Optional
+from typing import NamedTuple, Optional
 
 import jax
 import jax.numpy as jnp
@@ -54,6 +54,14 @@ from mjx_biped.gait import reference as ref_lib
 
 # Joint limits of the MJCF (JOINT_NAMES order); RSI clips reference angles to these, 1 mrad inside.
 _RSI_LIMIT_MARGIN_RAD = 1e-3
+
+
+class LinearFeedback(NamedTuple):
+    """A torque law for ``BipedEnv.step_feedback``: ``bias_nm [nu] + gain_q [nu, 7] @ q + gain_qd [nu, 7] @ qdot``
+    (N m, N m / rad, N m s / rad; rows in actuator order, columns the seven joints in ``JOINT_NAMES`` order)."""
+    bias_nm: jax.Array
+    gain_q: jax.Array
+    gain_qd: jax.Array
 
 
 class BipedEnv(Env):
@@ -298,11 +306,37 @@ class BipedEnv(Env):
 
     # ------------------------------------------------------------------ step
     def step(self, state: State, action: jax.Array) -> State:
+        """One control step with the policy's action ``[-1, 1]^nu`` (scaled by the max torques), held over
+        the substeps through the torque filter."""
+        action = jnp.clip(jnp.asarray(action, jnp.float32), -1.0, 1.0)
+        target = action * self._max_torque
+        return self._advance(state, lambda d: target, action)
+
+    def step_feedback(self, state: State, feedback: "LinearFeedback") -> State:
+        """One control step under a linear feedback law evaluated at every substep (1 kHz):
+        target torque (N m, actuator order) = clip(``bias_nm + gain_q @ q + gain_qd @ qdot``, +-max torque),
+        ``q``, ``qdot`` the seven joints (``JOINT_NAMES`` order) of that substep, then the same torque filter as
+        ``step``. For model-based controllers (SIMBICON's PD) whose gains a 100 Hz hold would make unstable;
+        the observation's previous action is the last substep's target over the max torques."""
+        bias = jnp.asarray(feedback.bias_nm, jnp.float32)
+        kq = jnp.asarray(feedback.gain_q, jnp.float32)
+        kqd = jnp.asarray(feedback.gain_qd, jnp.float32)
+        lim = self._max_torque
+
+        def target(d):
+            q7, qd7 = d.qpos[model_lib.QPOS_JOINTS], d.qvel[model_lib.QPOS_JOINTS]
+            return jnp.clip(bias + kq @ q7 + kqd @ qd7, -lim, lim)
+
+        return self._advance(state, target, None)
+
+    def _advance(self, state: State, target_fn, action) -> State:
+        """The control step: ``n_substeps`` physics steps, each with torque ``g target_fn(d) + (1 - g) tau``
+        (``d`` the substep's data), then reference, reward, termination and observation. ``action`` (the
+        policy's, in [-1, 1]) is what the next observation reports; None = the last target over the max
+        torques."""
         cfg = self.config
         info = dict(state.info)
         m = self.model_for(info)
-        action = jnp.clip(jnp.asarray(action, jnp.float32), -1.0, 1.0)
-        target = action * self._max_torque
         g = cfg.torque_filter_gain
         data0 = state.pipeline_state
         x_prev = data0.qpos[model_lib.ROOT_X]
@@ -311,14 +345,18 @@ class BipedEnv(Env):
         profile = self.contact_profile(info) if self._sphere_planes else None
 
         def substep(carry, _):
-            d, tau = carry
+            d, tau, _ = carry
+            target = target_fn(d)
             tau = g * target + (1.0 - g) * tau
             m_now = m if profile is None else self.with_ground_planes(m, d, profile)
             d = mjx.step(m_now, d.replace(ctrl=tau))
-            return (d, tau), None
+            return (d, tau, target), None
 
         with mjx_solver.patched(cfg.solver_loop, cfg.cholesky, m.opt.iterations, cfg.linesearch):
-            (data, tau), _ = jax.lax.scan(substep, (data0, info["tau_nm"]), None, length=cfg.n_substeps)
+            (data, tau, last_target), _ = jax.lax.scan(
+                substep, (data0, info["tau_nm"], jnp.zeros_like(info["tau_nm"])), None, length=cfg.n_substeps)
+        if action is None:
+            action = last_target / self._max_torque
 
         time_s = info["time_s"] + cfg.ctrl_dt_s
         v_cmd = self.command(info, time_s)

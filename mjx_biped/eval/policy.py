@@ -63,9 +63,17 @@ class Policy:
         return (self.nets.config, self.nets.observation_size, self.nets.action_size,
                 self.config.ppo.normalize_observations)
 
+    env_step = "step"          # the BipedEnv method that applies the action (rollout.policy_scan)
+
     def apply_fn(self):
         """``(norm, params, carry, obs[B, D], reset[B]) -> (carry, action[B, nu])``, deterministic."""
         return net_lib.make_inference_fn(self.nets, deterministic=True)
+
+    def act_fn(self):
+        """``(norm, params, carry, state[B], reset[B]) -> (carry, action[B, nu])``: ``apply_fn`` on the batched
+        environment state's observation (what the evaluation rollouts call)."""
+        apply = self.apply_fn()
+        return lambda norm, params, carry, state, reset: apply(norm, params, carry, state.obs, reset)
 
 
 def _group(cfg: TrainConfig) -> str:

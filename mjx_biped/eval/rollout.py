@@ -364,16 +364,18 @@ def shrink_ladder(batch: int, min_batch: int = SHRINK_MIN_BATCH, factor: float =
 
 def policy_scan(env, policy, steps: int, recfn):
     """``run(params, normalizer, state[B], carry, first[B]) -> ((state, carry, first), recfn(state)[steps])``:
-    ``steps`` control steps in one ``lax.scan``, the policy acting on each step's observation and
-    ``vmap(env.step)`` applying it; ``first`` (1.0 = a trial starts here) resets the policy's recurrent carry
-    at the first step only. Not jitted (callers jit it, or scan it inside their own jitted function)."""
-    apply = policy.apply_fn()
-    step = jax.vmap(env.step)
+    ``steps`` control steps in one ``lax.scan``, the policy acting on each step's state (``policy.act_fn``:
+    a network reads the observation) and ``vmap`` of the environment method ``policy.env_step`` applying its
+    action; ``first`` (1.0 = a trial starts here) resets the policy's carry (recurrent state, a controller's
+    state machine) at the first step only. Not jitted (callers jit it, or scan it inside their own jitted
+    function)."""
+    act = policy.act_fn()
+    step = jax.vmap(getattr(env, policy.env_step))
 
     def run(params, norm, state, carry, first):
         def body(c, _):
             state, carry, reset_flag = c
-            carry, action = apply(norm, params, carry, state.obs, reset_flag)
+            carry, action = act(norm, params, carry, state, reset_flag)
             state = step(state, action)
             return (state, carry, jnp.zeros_like(reset_flag)), recfn(state)
         return jax.lax.scan(body, (state, carry, first), None, length=steps)
@@ -385,8 +387,8 @@ def policy_scan_many(env, policy, steps: int, recfn):
     ``run(params[P], normalizer[P], values[P], pol[B], state[B], carry, first[B])``, slot b acting with policy
     ``pol[b]`` (every policy's action and recurrent state are computed for every slot, the slot's own kept) and
     stepping its environment with its policy's numbers ``values`` (``BipedEnv.with_member_values``)."""
-    apply = policy.apply_fn()
-    step = jax.vmap(lambda v, s, a: (env.with_member_values(v) if v else env).step(s, a))
+    act = policy.act_fn()
+    step = jax.vmap(lambda v, s, a: getattr(env.with_member_values(v) if v else env, policy.env_step)(s, a))
 
     def run(params, norm, values, pol, state, carry, first):
         slot_values = jax.tree.map(lambda x: x[pol], values)
@@ -395,8 +397,8 @@ def policy_scan_many(env, policy, steps: int, recfn):
 
         def body(c, _):
             state, carry, reset_flag = c
-            carries, actions = jax.vmap(apply, (0, 0, None, None, None))(norm, params, carry, state.obs, reset_flag)
-            carry, action = jax.tree.map(pick, carries), pick(actions)
+            carries, actions = jax.vmap(act, (0, 0, None, None, None))(norm, params, carry, state, reset_flag)
+            carry, action = jax.tree.map(pick, carries), jax.tree.map(pick, actions)
             state = step(slot_values, state, action)
             return (state, carry, jnp.zeros_like(reset_flag)), recfn(state)
         return jax.lax.scan(body, (state, carry, first), None, length=steps)

@@ -1,0 +1,1 @@
+"""Baseline controllers the paper compares against: SIMBICON with CMA-ES-optimised parameters."""
