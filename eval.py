@@ -5,6 +5,7 @@
     python eval.py --checkpoint runs/c1_s0 runs/c1_s1 --out results/eval
     python eval.py --demos velocity,tracking --trials 2
     python eval.py --quick --untrained config1      # CPU smoke run of the pipeline, untrained policy
+    python eval.py --simbicon                       # the CMA-ES SIMBICON baseline (assets/baselines/simbicon.json)
 
 Writes under --out: table1.md, table1.csv, figures/*.png, videos/<policy>/*.mp4, <policy>/results.json and
 <demo>.npz (per-cell results), run_info.json (this command's exact config, package versions, device, commit).
@@ -33,6 +34,10 @@ def parse_args(argv=None):
     p.add_argument("--untrained", nargs="+", metavar="CONFIG",
                    help="evaluate freshly initialised (untrained) policies of these configurations instead "
                         "(a smoke test of the pipeline; labelled 'untrained' everywhere)")
+    p.add_argument("--simbicon", nargs="?", const="", metavar="JSON",
+                   help="also evaluate the CMA-ES SIMBICON baseline (parameter file; default the shipped "
+                        "assets/baselines/simbicon.json); alone, only the baseline. Without --checkpoint, "
+                        "--untrained and --simbicon the shipped baseline is evaluated beside the shipped checkpoints")
     p.add_argument("--demos", default=",".join(("velocity", "rotation", "noisy", "tracking", "joints", "videos", "walk")),
                    help="comma-separated demos (default: all): velocity, rotation, noisy, tracking, joints, videos, walk")
     p.add_argument("--out", default="results/eval", help="output directory (default: results/eval)")
@@ -108,8 +113,17 @@ def main(argv=None) -> int:
             print(f"error: {e}", file=sys.stderr)
             return 2
     from mjx_biped.eval import policy as policy_lib
+    from mjx_biped.baselines import simbicon
+    if args.simbicon is not None:
+        baseline = Path(args.simbicon or simbicon.DEFAULT_PATH)
+    elif not (args.checkpoint or args.untrained) and simbicon.DEFAULT_PATH.is_file():
+        baseline = simbicon.DEFAULT_PATH
+    else:
+        baseline = None
     if args.untrained:
         sources = [("untrained", name) for name in args.untrained]
+    elif args.simbicon is not None and not args.checkpoint:
+        sources = []
     else:
         paths = [Path(p) for p in args.checkpoint] if args.checkpoint else \
             policy_lib.find_checkpoints(policy_lib.CHECKPOINTS_DIR)
@@ -133,6 +147,12 @@ def main(argv=None) -> int:
             print(f"error: {e}", file=sys.stderr)
             return 1
         policies.append(pol)
+    if baseline is not None:
+        try:
+            policies.append(simbicon.as_policy(baseline))
+        except (FileNotFoundError, ValueError) as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 1
     labels = _unique([p.label for p in policies])
 
     out = Path(args.out)

@@ -3,9 +3,9 @@
 CMA-ES is evosax's (``evosax.algorithms.CMA_ES``); the search runs in scaled coordinates ``z``: a parameter is
 ``SIMBICON default + FIELD_SCALE[field] * z``, so one initial step size (``sigma_init``) suits angles, gains
 and durations alike, and every search starts at Yin 2007's walking parameters. The searches of all speeds run
-side by side: one compiled generation asks every speed's CMA-ES for its candidates, rolls out every
-(speed, candidate, trial) in ONE vmapped batch of ``BipedEnv.step_feedback`` steps, and tells each CMA-ES its
-candidates' objectives. No Python runs inside a generation.
+side by side: a generation is three compiled calls - ask every speed's CMA-ES for its candidates, roll out
+every (speed, candidate, trial) in ONE vmapped batch of ``BipedEnv.step_feedback`` steps (a ``lax.scan``), and
+tell each CMA-ES its candidates' objectives.
 
 Objective of one trial (lower is better), a parameter set's objective the mean over its trials:
   ``speed_weight (v - v*)^2 + fall_weight fell (1 + unfinished) + effort_weight effort``, with
@@ -109,6 +109,19 @@ class Objective:
         self.max_tau = jnp.asarray(np.asarray(env.config.max_torque_nm)[np.asarray(env._actuated)], jnp.float32)
         self.trials = jax.jit(jax.vmap(self._trial))
 
+    def batch(self, vectors, speeds_mps, ramps_rad) -> dict:
+        """Every (speed s, candidate c, trial t) in one call of ``trials``: ``vectors [S, C, F]``, ``speeds_mps
+        [S]``, ``ramps_rad [S, T]`` (one speed's candidates share its ramps) -> per-trial arrays ``[S, C, T]``.
+        Batches of equal size share one compilation (the search's generations; its validation where
+        3 x validation ramps = candidates x trials)."""
+        n_s, n_c, f = vectors.shape
+        n_t = ramps_rad.shape[1]
+        shape = (n_s, n_c, n_t)
+        out = self.trials(jnp.broadcast_to(vectors[:, :, None], shape + (f,)).reshape(-1, f),
+                          jnp.broadcast_to(jnp.asarray(speeds_mps)[:, None, None], shape).reshape(-1),
+                          jnp.broadcast_to(jnp.asarray(ramps_rad)[:, None, :], shape).reshape(-1))
+        return {k: v.reshape(shape) for k, v in out.items()}
+
     def _trial(self, vector, speed_mps, ramp_rad):
         env, cfg, bc = self.env, self.cfg, self.bc
         table = {"speeds_mps": speed_mps[None], "vectors": vector[None]}
@@ -160,7 +173,7 @@ def optimise(cfg: OptimiseConfig = OptimiseConfig(), log=print) -> S.SimbiconTab
     t_start = time.perf_counter()
     env = make_env(cfg)
     obj = Objective(env, cfg)
-    decode = _decode(cfg)
+    decode = jax.jit(_decode(cfg))
     speeds = jnp.asarray(cfg.speeds_mps, jnp.float32)
     n_s, n_c, n_t, dim = len(cfg.speeds_mps), cfg.population_size, cfg.trials, len(cfg.fields)
     es = CMA_ES(population_size=n_c, solution=jnp.zeros(dim, jnp.float32))
@@ -174,19 +187,23 @@ def optimise(cfg: OptimiseConfig = OptimiseConfig(), log=print) -> S.SimbiconTab
     lo, hi = np.deg2rad(cfg.ramp_range_deg)
 
     @jax.jit
-    def generation(states, key):
-        k_ask, k_ramp, k_tell = jax.random.split(key, 3)
+    def ask(states, key):
+        k_ask, k_ramp = jax.random.split(key)
         z, states = jax.vmap(es.ask, (0, 0, None))(jax.random.split(k_ask, n_s), states, es_params)  # [S, C, D]
         ramps = jax.random.uniform(k_ramp, (n_s, n_t), minval=lo, maxval=hi).at[:, 0].set(0.0)
-        vec = decode(z)                                                                          # [S, C, F]
-        shape = (n_s, n_c, n_t)
-        out = obj.trials(jnp.broadcast_to(vec[:, :, None], shape + vec.shape[-1:]).reshape(-1, vec.shape[-1]),
-                         jnp.broadcast_to(speeds[:, None, None], shape).reshape(-1),
-                         jnp.broadcast_to(ramps[:, None, :], shape).reshape(-1))
-        out = {k: v.reshape(shape) for k, v in out.items()}
-        fitness = out["objective"].mean(-1)                                                      # [S, C]
-        states, _ = jax.vmap(es.tell, (0, 0, 0, 0, None))(jax.random.split(k_tell, n_s), z, fitness, states,
-                                                          es_params)
+        return z, ramps, states
+
+    @jax.jit
+    def tell(states, key, z, fitness):
+        return jax.vmap(es.tell, (0, 0, 0, 0, None))(jax.random.split(key, n_s), z, fitness, states, es_params)[0]
+
+    def generation(states, key):
+        """ask (compiled) -> every (speed, candidate, trial) in one batch (``Objective.batch``) -> tell."""
+        k_ask, k_tell = jax.random.split(key)
+        z, ramps, states = ask(states, k_ask)
+        out = obj.batch(decode(z), speeds, ramps)                                             # [S, C, trials]
+        fitness = out["objective"].mean(-1)                                                   # [S, C]
+        states = tell(states, k_tell, z, fitness)
         return states, {"fitness": fitness, "fell": out["fell"].mean((1, 2)), "speed_mps": out["speed_mps"]}
 
     steps_per_gen = n_s * n_c * n_t * obj.steps
@@ -208,15 +225,12 @@ def optimise(cfg: OptimiseConfig = OptimiseConfig(), log=print) -> S.SimbiconTab
             + f"  | falls {np.mean(m['fell']):.2f}  {dt:6.1f} s ({steps_per_gen / dt:,.0f} steps/s)  ETA {eta:5.0f} s")
 
     # validation: default, best seen and final mean of each speed on the fixed ramps
-    ramps = np.deg2rad(np.asarray(cfg.validation_ramps_deg, np.float32))
+    ramps = jnp.deg2rad(jnp.asarray(cfg.validation_ramps_deg, jnp.float32))
     cands = jnp.stack([jnp.zeros((n_s, dim)), states.best_solution, states.mean], 1)                # [S, 3, D]
     vec = decode(cands)
-    n_v = ramps.size
-    shape = (n_s, 3, n_v)
-    val = obj.trials(jnp.broadcast_to(vec[:, :, None], shape + vec.shape[-1:]).reshape(-1, vec.shape[-1]),
-                     jnp.broadcast_to(speeds[:, None, None], shape).reshape(-1),
-                     jnp.broadcast_to(jnp.asarray(ramps)[None, None], shape).reshape(-1))
-    val = {k: np.asarray(v).reshape(shape) for k, v in val.items()}
+    shape = (n_s, 3, ramps.size)
+    val = obj.batch(vec, speeds, jnp.broadcast_to(ramps[None], (n_s, ramps.size)))
+    val = {k: np.asarray(v) for k, v in val.items()}
     val_obj = val["objective"].mean(-1)                                                             # [S, 3]
     pick = val_obj.argmin(1)
     names = ("default", "best_seen", "final_mean")

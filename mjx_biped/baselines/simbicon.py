@@ -268,13 +268,14 @@ def initial_fsm(f: Features) -> Fsm:
 
 
 def advance_fsm(p: jax.Array, fsm: Fsm, f: Features, dt_s: float) -> Fsm:
-    """One control step of the state machine: a timed state ends after ``state_duration_s``, a late state
-    when its swing foot's normal force exceeds ``contact_force_n``."""
+    """One control step of the state machine: a timed state ends at the step its time reaches
+    ``state_duration_s`` (to half a step: float32 sums of ``dt_s`` fall short of it), a late state when its
+    swing foot's normal force exceeds ``contact_force_n``."""
     t = fsm.time_s + dt_s
     swing_right = fsm.state < 2
     swing_force = jnp.where(swing_right, f.force_n[0], f.force_n[1])
     timed = (fsm.state % 2) == 0
-    leave = jnp.where(timed, t >= p[_I["state_duration_s"]], swing_force > p[_I["contact_force_n"]])
+    leave = jnp.where(timed, t >= p[_I["state_duration_s"]] - 0.5 * dt_s, swing_force > p[_I["contact_force_n"]])
     state = jnp.where(leave, (fsm.state + 1) % 4, fsm.state)
     return Fsm(state.astype(jnp.int32), jnp.where(leave, 0.0, t).astype(jnp.float32))
 
@@ -409,6 +410,48 @@ def as_policy(path=DEFAULT_PATH, label: str | None = None) -> SimbiconPolicy:
     n = len(table.speeds_mps)
     return SimbiconPolicy(table, label=label or f"CMA-ES SIMBICON ({n} speed{'s' if n > 1 else ''})",
                           source=f"{Path(path).resolve()} ({table.info.get('source', 'SIMBICON table')})")
+
+
+# ---------------------------------------------------------------------- the same controller on MuJoCo C
+def run_mujoco(table: SimbiconTable, qpos0, qvel0, steps: int, speed_mps: float, ramp_rad: float = 0.0,
+               ctrl_dt_s: float = 0.01, filter_gain: float = 0.75) -> dict:
+    """SIMBICON driving plain MuJoCo (C) with the controller functions above (``features_from_data``,
+    ``control``, jitted once on the CPU): each control step reads the ``MjData`` arrays, and each of its
+    1 ms substeps applies ``clip(bias + gain_q q + gain_qd qdot)`` through the torque filter, as
+    ``BipedEnv.step_feedback`` does in MJX. Returns the traces ``qpos [steps + 1, 9]``, ``fsm_state [steps]``,
+    ``tau_nm [steps, 6]`` (last substep of each control step)."""
+    from mjx_biped.parity.mujoco_twin import MujocoBiped
+    sim = MujocoBiped("none", ramp_rad=ramp_rad)
+    m, d = sim.mj_model, sim.data
+    sim.set_state(np.asarray(qpos0, float), np.asarray(qvel0, float))
+    n_sub = int(round(ctrl_dt_s / sim.dt_s))
+    bc = BodyConstants.of(m)
+    arrays = table.arrays()
+    lim = np.asarray(m.actuator_ctrlrange[:, 1], float)
+    cpu = jax.devices("cpu")[0]
+
+    @jax.jit
+    def step_control(fsm, qpos, qvel, subtree_com, cvel, xipos, xanchor, force, first):
+        f = features_from_data(bc, qpos, qvel, subtree_com, cvel, xipos, xanchor, force, jnp.float32(speed_mps))
+        return control(arrays, fsm, f, ctrl_dt_s, first)
+
+    fsm = Fsm(jnp.zeros((), jnp.int32), jnp.zeros((), jnp.float32))
+    tau = np.zeros(m.nu)
+    qs, states, taus = [d.qpos.copy()], [], []
+    j = model_lib.QPOS_JOINTS
+    for t in range(steps):
+        args = [jax.device_put(np.asarray(a, np.float32), cpu) for a in
+                (d.qpos, d.qvel, d.subtree_com, d.cvel, d.xipos, d.xanchor, sim.foot_forces())]
+        fsm, fb = step_control(fsm, *args, t == 0)
+        bias, gq, gqd = (np.asarray(a, float) for a in fb)
+        for _ in range(n_sub):
+            target = np.clip(bias + gq @ d.qpos[j] + gqd @ d.qvel[j], -lim, lim)
+            tau = filter_gain * target + (1.0 - filter_gain) * tau
+            sim.step(tau)
+        qs.append(d.qpos.copy())
+        states.append(int(fsm.state))
+        taus.append(tau.copy())
+    return {"qpos": np.array(qs), "fsm_state": np.array(states), "tau_nm": np.array(taus)}
 
 
 # ---------------------------------------------------------------------- command line
