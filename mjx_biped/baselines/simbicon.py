@@ -524,8 +524,11 @@ def main(argv=None) -> int:
         return 2
     table = opt.optimise(cfg)
     lib.save(table, out)
-    fig = lib._history_figure(table, args.figure or out.with_name(out.stem + "_history.png"))
-    print(f"wrote {out} and {fig}\nevaluate it: python eval.py --simbicon {out}")
+    print(f"wrote {out}\nevaluate it: python eval.py --simbicon {out}")
+    try:
+        print(f"wrote {lib._history_figure(table, args.figure or out.with_name(out.stem + '_history.png'))}")
+    except ImportError as e:                       # matplotlib missing: the table is written all the same
+        print(f"no history figure ({e})", file=sys.stderr)
     return 0
 
 
