@@ -42,9 +42,9 @@ DURATION_RANGE_S = (0.05, 1.0)
 
 @dataclasses.dataclass(frozen=True)
 class OptimiseConfig:
-    """The CMA-ES search (module doc). The defaults finish on a 2-core CPU in about 20 minutes."""
+    """The CMA-ES search (module doc). The defaults take about 20 minutes on a 2-core CPU."""
     speeds_mps: tuple = (0.4, 0.8, 1.2, 1.6, 2.0)
-    generations: int = 30
+    generations: int = 40
     population_size: int = 12
     trials: int = 2
     horizon_s: float = 5.0
