@@ -15,8 +15,9 @@ Objective of one trial (lower is better), a parameter set's objective the mean o
     ``unfinished`` the fraction of the horizon left at the fall (so falling later is better);
   * ``effort`` the mean over the steps before the fall of ``mean_j (tau_j / tau_max_j)^2``.
 Trials start from rest in the reference pose at phase 0 (right foot strike), like the evaluation's trials,
-on the training terrain: trial 0 flat, the others on ramps drawn from ``ramp_range_deg`` afresh every
-generation (the same draws for every candidate of a speed: common random numbers). At the end, for each speed
+on the training terrain: ramps from ``ramp_range_deg``, stratified (trial t of n on a ramp drawn from the
+t-th of n equal slices of the range, so with 2 trials one runs downhill and one uphill), drawn afresh every
+generation, the same draws for every candidate of a speed (common random numbers). At the end, for each speed
 the default parameters, the best candidate seen and the final CMA-ES mean are re-evaluated on the fixed
 ``validation_ramps_deg`` and the best of the three is kept.
 """
@@ -46,7 +47,7 @@ class OptimiseConfig:
     speeds_mps: tuple = (0.4, 0.8, 1.2, 1.6, 2.0)
     generations: int = 40
     population_size: int = 12
-    trials: int = 2
+    trials: int = 2                    # per candidate and generation, stratified over ramp_range_deg
     horizon_s: float = 5.0
     warmup_s: float = 1.0
     ramp_range_deg: tuple = (-5.0, 5.0)
@@ -190,7 +191,9 @@ def optimise(cfg: OptimiseConfig = OptimiseConfig(), log=print) -> S.SimbiconTab
     def ask(states, key):
         k_ask, k_ramp = jax.random.split(key)
         z, states = jax.vmap(es.ask, (0, 0, None))(jax.random.split(k_ask, n_s), states, es_params)  # [S, C, D]
-        ramps = jax.random.uniform(k_ramp, (n_s, n_t), minval=lo, maxval=hi).at[:, 0].set(0.0)
+        # stratified: trial t on a ramp drawn from the t-th of n_t equal slices of the range
+        width = (hi - lo) / n_t
+        ramps = lo + width * (jnp.arange(n_t) + jax.random.uniform(k_ramp, (n_s, n_t)))
         return z, ramps, states
 
     @jax.jit

@@ -494,7 +494,7 @@ def main(argv=None) -> int:
     o.add_argument("--speeds", type=float, nargs="+", default=list(d.speeds_mps), help="commanded speeds, m/s")
     o.add_argument("--generations", type=int, default=d.generations)
     o.add_argument("--population", type=int, default=d.population_size, help="candidates per generation and speed")
-    o.add_argument("--trials", type=int, default=d.trials, help="rollouts per candidate (first flat, others ramps)")
+    o.add_argument("--trials", type=int, default=d.trials, help="rollouts per candidate, on ramps stratified over -5..5 deg")
     o.add_argument("--horizon-s", type=float, default=d.horizon_s)
     o.add_argument("--sigma", type=float, default=d.sigma_init, help="initial CMA-ES step, in field scales")
     o.add_argument("--seed", type=int, default=d.seed)
