@@ -469,7 +469,7 @@ def _history_figure(table: SimbiconTable, path) -> Path:
     ax.set_yscale("log")
     ax.set_xlabel("generation")
     ax.set_ylabel("objective (lower is better)")
-    ax.set_title("CMA-ES on SIMBICON: best (solid) and mean (dotted) candidate per generation")
+    ax.set_title("CMA-ES on SIMBICON: best (solid) and mean (dotted) candidate per generation", fontsize=9)
     ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
     path = Path(path)
