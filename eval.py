@@ -45,7 +45,8 @@ def parse_args(argv=None):
     p.add_argument("--quick", action="store_true", help="small grids and short episodes (minutes on a CPU)")
     p.add_argument("--seed", type=int, default=0, help="seed of the trials' reset draws (default 0)")
     p.add_argument("--max-batch", type=int, default=None,
-                   help="split demos into chunks of at most this many trials (default: no split)")
+                   help="split demos into chunks of at most this many trials (default: no split on a GPU, 310 on a "
+                        "CPU, where bigger pools have hung)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--batch-policies", action="store_true",
                    help="evaluate the checkpoints that share a network architecture (and whose environments differ "

@@ -497,6 +497,8 @@ def test_shrink_ladder_and_pools():
     gpu = suite.EvalConfig().resolved("gpu")
     assert (cpu.merge_table, cpu.cholesky, gpu.merge_table, gpu.cholesky) == ("off", "xla", "all", "unrolled")
     assert cpu.shrink is False and gpu.shrink is True
+    assert cpu.max_batch == suite.CPU_MAX_BATCH and gpu.max_batch is None
+    assert suite.EvalConfig(max_batch=64).resolved("cpu").max_batch == 64
     assert suite.EvalConfig(shrink=False).resolved("gpu").shrink is False
     assert suite.EvalConfig(cholesky="xla").resolved("gpu").cholesky == "xla"
     assert suite.EvalConfig(noisy_contact="hfield").resolved("gpu").merge_table == "terrain"

@@ -70,7 +70,8 @@ class EvalConfig:
         costs a compilation of tens of seconds, more than the short ``--quick`` grid's idle slots);
         ``cholesky`` None -> "unrolled" on a GPU backend (control steps 16 % cheaper on an H200, 1-2 % on an
         H100; the same results up to float32 rounding), else MJX's "xla". The GPU choices are the fastest of
-        those measured for the Table-1 grid (docs/performance.md, 2026-12-16)."""
+        those measured for the Table-1 grid (docs/performance.md, 2026-12-16). ``max_batch`` None -> no cap on
+        a GPU, ``CPU_MAX_BATCH`` on a CPU (see there)."""
         if backend is None:
             import jax
             backend = jax.default_backend()
@@ -85,10 +86,16 @@ class EvalConfig:
             merge = "terrain"
         cholesky = ("unrolled" if gpu else "xla") if self.cholesky is None else self.cholesky
         shrink = gpu if self.shrink is None else bool(self.shrink)
-        return dataclasses.replace(self, merge_table=merge, cholesky=cholesky, shrink=shrink)
+        max_batch = self.max_batch if self.max_batch is not None or gpu else CPU_MAX_BATCH
+        return dataclasses.replace(self, merge_table=merge, cholesky=cholesky, shrink=shrink, max_batch=max_batch)
 
 
 MERGES = ("off", "all", "terrain")      # EvalConfig.merge_table; see the module doc
+# On this project's 2-core CPU (jax 0.10.2, XLA CPU) a pool of 930 or 1 600 slots has hung (no CPU used, the
+# first segment's output never ready) with a trained network and with SIMBICON, also with
+# --xla_cpu_multi_thread_eigen=false; no pool of <= 310 slots has (docs/results.md). A CPU gains nothing
+# from bigger batches (its step costs in proportion to the batch), so CPU pools are capped here.
+CPU_MAX_BATCH = 310
 
 
 def slug(text: str) -> str:
