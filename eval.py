@@ -9,7 +9,7 @@
 
 Writes under --out: table1.md, table1.csv, figures/*.png, videos/<policy>/*.mp4, <policy>/results.json and
 <demo>.npz (per-cell results), run_info.json (this command's exact config, package versions, device, commit).
-Demos: velocity, rotation, noisy, tracking, joints, videos (mjx_biped/eval/demos.py defines the grids;
+Demos: velocity, rotation, noisy, tracking, joints, videos, walk (mjx_biped/eval/demos.py defines the grids;
 mjx_biped/eval/metrics.py the metrics). Rendering: MUJOCO_GL=egl on a GPU machine, osmesa on CPU (package
 libosmesa6); chosen automatically when MUJOCO_GL is unset and the videos demo runs (egl only where libEGL is found).
 """
@@ -26,8 +26,9 @@ from mjx_biped.eval import cli          # flag definitions only: MuJoCo is impor
 
 
 def parse_args(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
+    summary, _, details = __doc__.partition("\n\n")
+    p = argparse.ArgumentParser(description=summary, formatter_class=argparse.RawDescriptionHelpFormatter,
+                                epilog=details)
     p.add_argument("--checkpoint", nargs="+", metavar="PATH",
                    help="checkpoint(s): a train.py run directory, its checkpoints/ directory or one numbered step "
                         "(default: every checkpoint under assets/checkpoints/)")
@@ -53,8 +54,8 @@ def parse_args(argv=None):
                         "only in numbers such as the reference switch) as ONE batch per pool: much less time for "
                         "many checkpoints; each one's results equal its own evaluation up to float round-off")
     p.add_argument("--video-size", default="640x480", help="video WIDTHxHEIGHT (even, <= 640x480)")
-    cli.add_pool_arguments(p)
-    p.add_argument("--compile-cache", metavar="DIR",
+    advanced = cli.add_pool_arguments(p)
+    advanced.add_argument("--compile-cache", metavar="DIR",
                    help="persistent XLA compilation cache: a second evaluation of the same setup skips compiling")
     return p.parse_args(argv)
 

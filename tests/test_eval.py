@@ -254,6 +254,22 @@ def test_table1_rows_paper_rows_and_comparison(tmp_path):
 
 
 # ----------------------------------------------------------------------------------- CLI errors
+def test_eval_help_lists_the_everyday_flags_first_and_every_demo(capsys):
+    import eval as eval_cli
+    with pytest.raises(SystemExit):
+        eval_cli.parse_args(["--help"])
+    out = capsys.readouterr().out
+    summary = "Evaluate trained policies on the paper's demos"
+    assert out.count(summary) == 1
+    advanced = out.index("advanced: pools and MJX solver")
+    for flag in ("--checkpoint", "--simbicon", "--demos", "--quick", "--max-batch", "--batch-policies"):
+        assert out.index(f"  {flag}") < advanced, flag
+    for flag in ("--merge-table", "--shrink", "--solver-loop", "--cholesky", "--linesearch", "--compile-cache"):
+        assert out.index(f"  {flag}") > advanced, flag
+    listed = out.split("Demos:")[1].split("(")[0]
+    assert [d.strip() for d in listed.split(",")] == list(D.DEMOS)
+
+
 def test_eval_cli_without_checkpoint_says_so(tmp_path, monkeypatch, capsys):
     import eval as eval_cli
     from mjx_biped.eval import policy as P

@@ -7,9 +7,11 @@ from __future__ import annotations
 MERGE_CHOICES = {"auto": None, "on": "all", "terrain": "terrain", "off": "off"}   # --merge-table -> merge_table
 
 
-def add_pool_arguments(p) -> None:
+def add_pool_arguments(parser):
     """Add --noisy-contact, --merge-table, --shrink, --solver-loop, --cholesky and --linesearch to the argparse
-    parser ``p``; ``pool_options`` turns them into ``EvalConfig`` fields."""
+    parser, in an "advanced" group listed after the everyday flags (returned, for more such flags);
+    ``pool_options`` turns them into ``EvalConfig`` fields."""
+    p = parser.add_argument_group("advanced: pools and MJX solver (the defaults suit a CPU and a GPU alike)")
     p.add_argument("--noisy-contact", choices=("planes", "hfield"), default="planes",
                    help="ground contact of the noisy planes: per-sphere tangent planes (default) or MuJoCo's "
                         "height field (as in results measured before 2026-12-15; see mjx_biped.terrain)")
@@ -33,6 +35,7 @@ def add_pool_arguments(p) -> None:
     p.add_argument("--linesearch", choices=("scan", "while"), default="scan",
                    help="MJX's line-search loop: its fixed-length scan (default) or a while_loop with the same "
                         "updates that stops when the batch has converged (see mjx_biped.mjx_solver)")
+    return p
 
 
 def pool_options(args) -> dict:
