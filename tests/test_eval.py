@@ -253,6 +253,23 @@ def test_table1_rows_paper_rows_and_comparison(tmp_path):
     assert csv_path.read_text().count("paper (published)") == len(R.PAPER_TABLE1)
 
 
+def test_table1_pools_only_seeds_and_never_compares_a_quick_grid():
+    def res(seed, envs, quick=False):
+        r = _fake_results("config1 [torso=world]", 0.01 * (seed + 1), 0.95)
+        r["_meta"]["train_config"] = {"name": "config1", "seed": seed, "ppo": {"num_envs": envs},
+                                      "log_every_updates": seed + 1}
+        r["_meta"]["eval_config"] = {"quick": quick}
+        return r
+    seeds = R.table_rows({"s0": res(0, 8192), "s1": res(1, 8192)})
+    assert sum(r["kind"] == "ours (mean over seeds)" for r in seeds) == 1      # seed and bookkeeping differ
+    recipes = R.table_rows({"cpu": res(0, 256), "gpu": res(0, 8192)})
+    assert not any(r["kind"] == "ours (mean over seeds)" for r in recipes)      # two recipes, not two seeds
+    quick = R.table_rows({"q": res(0, 8192, quick=True)})
+    q = [r for r in quick if r["kind"] == "ours"][0]
+    assert q["row"] == "q (quick grid)" and q["paper_row"] == ""
+    assert set(R.compare_to_paper(q).values()) == {""}
+
+
 # ----------------------------------------------------------------------------------- CLI errors
 def test_eval_help_lists_the_everyday_flags_first_and_every_demo(capsys):
     import eval as eval_cli

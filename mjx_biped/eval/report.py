@@ -17,6 +17,7 @@ over the cycles of the trials).
 from __future__ import annotations
 
 import csv
+import json
 import math
 import warnings
 from pathlib import Path
@@ -72,18 +73,33 @@ def row_values(results: dict) -> dict:
     return out
 
 
+# Training-config fields that do not change what is trained (a run's bookkeeping) and the seed: checkpoints whose
+# configs differ in nothing else are seeds of one configuration.
+_NOT_THE_RECIPE = ("seed", "checkpoint_every_updates", "keep_checkpoints", "log_every_updates", "checkpoint_env_state")
+
+
+def _recipe(train_config: dict) -> str:
+    return json.dumps({k: v for k, v in train_config.items() if k not in _NOT_THE_RECIPE}, sort_keys=True,
+                      default=str)
+
+
 def table_rows(all_results: dict) -> list[dict]:
-    """Rows: ours (one per policy), per-configuration mean +- SD where a group has >1 policy, the paper's."""
+    """Rows: ours (one per policy), a mean +- SD row per configuration evaluated with several seeds (policies
+    whose training configs differ only in the seed, ``_NOT_THE_RECIPE``, evaluated on the same grids), the
+    paper's. A row of a ``--quick`` evaluation is labelled so and never compared with the paper."""
     rows, groups = [], {}
     for label, res in all_results.items():
         meta = res.get("_meta", {})
         vals = row_values(res)
-        cfg_name = meta.get("train_config", {}).get("name")
-        rows.append({"row": label, "kind": "ours", "configuration": meta.get("group", ""),
-                     "paper_row": PAPER_ROW_OF.get(cfg_name, ""), "n": 1, **vals, **{k + "_sd": math.nan
-                                                                                      for k in vals}})
-        groups.setdefault(meta.get("group", label), []).append((cfg_name, vals))
-    for g, members in groups.items():
+        tc = meta.get("train_config", {})
+        cfg_name = tc.get("name")
+        quick = bool(meta.get("eval_config", {}).get("quick", False))
+        rows.append({"row": label + (" (quick grid)" if quick else ""), "kind": "ours",
+                     "configuration": meta.get("group", ""), "paper_row": "" if quick else
+                     PAPER_ROW_OF.get(cfg_name, ""), "n": 1, **vals, **{k + "_sd": math.nan for k in vals}})
+        key = (meta.get("group", label), _recipe(tc), json.dumps(meta.get("eval_config", {}), sort_keys=True))
+        groups.setdefault(key, []).append(("" if quick else cfg_name, vals))
+    for (g, *_), members in groups.items():
         if len(members) < 2:
             continue
         agg = {}
@@ -158,6 +174,9 @@ def write_table1(all_results: dict, out_dir) -> tuple[Path, Path]:
                "the generator's reference (mean of both legs) and the mean |torso pitch|; the other speeds and "
                "the RMSE against the gait data are in each policy's results.json. Metric definitions: "
                "`mjx_biped/eval/metrics.py`, `mjx_biped/eval/imitation.py`."]
+    if any(r["row"].endswith("(quick grid)") for r in rows):
+        md += ["", "Rows marked (quick grid) come from `eval.py --quick` (small grids, one or two trials per cell): "
+                   "a check of the pipeline, not compared with the paper."]
     md += imitation_section(all_results)
     md += walk_section(all_results)
     md_path = out_dir / "table1.md"
