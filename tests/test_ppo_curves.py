@@ -32,3 +32,19 @@ def test_curves_from_metrics_csv(tmp_path):
     assert by_update.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with pytest.raises(ValueError, match="x='time'"):
         curves.plot_comparison([tmp_path], ["a"], tmp_path / "cmp.png", x="time")
+
+
+def test_reward_terms_are_drawn_with_the_sign_they_enter_the_reward(tmp_path, monkeypatch):
+    keys = ["update", "env_steps", "step/reward/alive", "step/reward/torque", "step/reward/speed"]
+    with (tmp_path / "metrics.csv").open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(keys)
+        for i in range(1, 4):
+            w.writerow([i, 100 * i, 0.5, 0.02 * i, 0.3])
+    figs = []
+    monkeypatch.setattr(curves, "_save", lambda fig, out: figs.append(fig) or out)
+    curves.plot_curves(tmp_path)
+    lines = {ln.get_label(): ln.get_ydata() for ln in figs[0].axes[-1].get_lines()}
+    np.testing.assert_allclose(lines["-torque (penalty)"], [-0.02, -0.04, -0.06])
+    np.testing.assert_allclose(lines["speed"], [0.3] * 3)
+    assert any(label.startswith("alive (") and "termination" in label for label in lines)

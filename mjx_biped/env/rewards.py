@@ -22,6 +22,9 @@ JOINT_KINDS = ("hip", "knee", "ankle")
 IMITATION_TERMS = tuple(f"imitation_{k}_{w}" for k in JOINT_KINDS for w in ("pos", "vel"))
 GAIT_TERMS = ("alive", "contact", "speed", "torque")
 TERMS = IMITATION_TERMS + GAIT_TERMS
+# the sign with which each term (as ``terms`` returns it) enters r_gait / r_imitation: the torque term is a
+# positive penalty, subtracted
+SIGN_IN_REWARD = {k: (-1.0 if k == "torque" else 1.0) for k in TERMS}
 
 
 def bilateral_exp(err_right, err_left, weight, exp_scale):
@@ -106,7 +109,7 @@ def total(t: dict, progress, is_terminated, cfg):
     "assigned" mode. With ``imitation_reward=False`` (the PPO baseline) the imitation terms are left out."""
     w_im, w_gait = decay_weights(progress, cfg)
     r_im = jnp.where(cfg.imitation_reward, sum(t[k] for k in IMITATION_TERMS), 0.0)
-    r_gait = t["alive"] + t["contact"] + t["speed"] - t["torque"]
+    r_gait = sum(SIGN_IN_REWARD[k] * t[k] for k in GAIT_TERMS)
     r = w_im * r_im + w_gait * r_gait
     if cfg.termination_reward_mode == "assigned":
         r = jnp.where(is_terminated, cfg.termination_reward, r)

@@ -4,7 +4,8 @@
     python -m mjx_biped.ppo.curves RUN_A RUN_B ... --labels A B ... --out compare.png [--x update] [--imitation]
 
 One run: panels against environment steps of episode reward, episode length (control steps), speed error
-(m/s), and the per-step reward terms ``step/reward/<term>``. Several runs: the first three panels with one
+(m/s), and the per-step reward terms ``step/reward/<term>``, each with the sign it enters the reward with
+(``rewards.SIGN_IN_REWARD``: the torque penalty drawn negative). Several runs: the first three panels with one
 line per run (``plot_comparison``), against environment steps or PPO updates (``--x update``);
 ``--imitation`` adds the per-step hip / knee / ankle position-imitation terms and the policy's entropy.
 """
@@ -17,12 +18,17 @@ from pathlib import Path
 
 import numpy as np
 
+from mjx_biped.env.rewards import SIGN_IN_REWARD
+
 PANELS = (("episode/reward", "episode reward"), ("episode/length", "episode length (10 ms steps)"),
           ("episode/speed_error_mps", "speed error |v - v*| (m/s)"))
 IMITATION_PANELS = (("step/reward/imitation_hip_pos", "hip position imitation term / step (max 0.75)"),
                     ("step/reward/imitation_knee_pos", "knee position imitation term / step (max 0.75)"),
                     ("step/reward/imitation_ankle_pos", "ankle position imitation term / step (max 0.25)"),
                     ("entropy", "policy entropy (nats)"))
+# legend names that say what a logged term holds beyond its name
+TERM_LABELS = {"torque": "-torque (penalty)",
+               "alive": "alive (with the paper preset: includes the termination reward)"}
 X_AXES = {"env_steps": ("env_steps", 1e-6, "environment steps (millions)"), "update": ("update", 1.0, "PPO updates")}
 
 
@@ -50,8 +56,10 @@ def plot_curves(run_dir, out=None, title=None) -> Path:
         ax.set_ylabel(label)
     terms = sorted(k for k in m if k.startswith("step/reward/"))
     for k in terms:
-        axes[-1].plot(x, m[k], lw=1.0, label=k.removeprefix("step/reward/"))
-    axes[-1].set_ylabel("reward term per step")
+        name = k.removeprefix("step/reward/")
+        sign = SIGN_IN_REWARD.get(name, 1.0)
+        axes[-1].plot(x, sign * m[k], lw=1.0, label=TERM_LABELS.get(name, name))
+    axes[-1].set_ylabel("reward term per step, signed as it enters the reward")
     if terms:
         axes[-1].legend(fontsize=6, ncol=2)
     for ax in axes:
