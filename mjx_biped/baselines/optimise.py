@@ -31,6 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mjx_biped import model as model_lib
 from mjx_biped.baselines import simbicon as S
 
 OPTIMISED_FIELDS = ("state_duration_s",) + tuple(f"{phase}_{k}" for phase in ("early", "late")
@@ -43,7 +44,7 @@ DURATION_RANGE_S = (0.05, 1.0)
 
 @dataclasses.dataclass(frozen=True)
 class OptimiseConfig:
-    """The CMA-ES search (module doc). The defaults take about 20 minutes on a 2-core CPU."""
+    """The CMA-ES search (module doc); its defaults' run time is in docs/performance.md."""
     speeds_mps: tuple = (0.4, 0.8, 1.2, 1.6, 2.0)
     generations: int = 40
     population_size: int = 12
@@ -107,7 +108,8 @@ class Objective:
         self.bc = S.BodyConstants.of(env.mj_model)
         self.steps = int(round(cfg.horizon_s / env.dt))
         self.warmup = int(round(cfg.warmup_s / env.dt))
-        self.max_tau = jnp.asarray(np.asarray(env.config.max_torque_nm)[np.asarray(env._actuated)], jnp.float32)
+        actuated = np.asarray(model_lib.actuated_joints(env.config.torso_actuation))
+        self.max_tau = jnp.asarray(np.asarray(env.config.max_torque_nm)[actuated], jnp.float32)
         self.trials = jax.jit(jax.vmap(self._trial))
 
     def batch(self, vectors, speeds_mps, ramps_rad) -> dict:

@@ -381,21 +381,22 @@ class SimbiconPolicy:
 
     @property
     def env_overrides(self) -> dict:
-        return dict(ENV_OVERRIDES)
+        return self.config.env_overrides
 
     @property
     def torso_actuation(self) -> str:
-        return "none"
+        return ENV_OVERRIDES["torso_actuation"]
 
     @property
     def arch_key(self) -> tuple:
         """Tables with as many speeds share compiled rollouts (their numbers are arguments)."""
         return ("simbicon", len(self.table.speeds_mps))
 
-    def act_fn(self, ctrl_dt_s: float | None = None):
-        """``(norm, params, carry, state[B], reset[B]) -> (carry, LinearFeedback[B])``."""
+    def act_fn(self):
+        """``(norm, params, carry, state[B], reset[B]) -> (carry, LinearFeedback[B])`` at the environment's
+        control step (``ENV_OVERRIDES`` keep EnvConfig's)."""
         from mjx_biped.env.config import EnvConfig
-        dt = EnvConfig().ctrl_dt_s if ctrl_dt_s is None else ctrl_dt_s
+        dt = EnvConfig().ctrl_dt_s
         bc = self._bc
 
         def one(params, fsm, state, first):
@@ -413,14 +414,16 @@ def as_policy(path=DEFAULT_PATH, label: str | None = None) -> SimbiconPolicy:
 
 
 # ---------------------------------------------------------------------- the same controller on MuJoCo C
-def run_mujoco(table: SimbiconTable, qpos0, qvel0, steps: int, speed_mps: float, ramp_rad: float = 0.0,
-               ctrl_dt_s: float = 0.01, filter_gain: float = 0.75) -> dict:
+def run_mujoco(table: SimbiconTable, qpos0, qvel0, steps: int, speed_mps: float, ramp_rad: float = 0.0) -> dict:
     """SIMBICON driving plain MuJoCo (C) with the controller functions above (``features_from_data``,
     ``control``, jitted once on the CPU): each control step reads the ``MjData`` arrays, and each of its
     1 ms substeps applies ``clip(bias + gain_q q + gain_qd qdot)`` through the torque filter, as
     ``BipedEnv.step_feedback`` does in MJX. Returns the traces ``qpos [steps + 1, 9]``, ``fsm_state [steps]``,
     ``tau_nm [steps, 6]`` (last substep of each control step)."""
+    from mjx_biped.env.config import EnvConfig
     from mjx_biped.parity.mujoco_twin import MujocoBiped
+    env_cfg = EnvConfig(**ENV_OVERRIDES)
+    ctrl_dt_s, filter_gain = env_cfg.ctrl_dt_s, env_cfg.torque_filter_gain
     sim = MujocoBiped("none", ramp_rad=ramp_rad)
     m, d = sim.mj_model, sim.data
     sim.set_state(np.asarray(qpos0, float), np.asarray(qvel0, float))

@@ -91,10 +91,8 @@ class EvalConfig:
 
 
 MERGES = ("off", "all", "terrain")      # EvalConfig.merge_table; see the module doc
-# On this project's 2-core CPU (jax 0.10.2, XLA CPU) a pool of 930 or 1 600 slots has hung (no CPU used, the
-# first segment's output never ready) with a trained network and with SIMBICON, also with
-# --xla_cpu_multi_thread_eigen=false; no pool of <= 310 slots has (docs/results.md). A CPU gains nothing
-# from bigger batches (its step costs in proportion to the batch), so CPU pools are capped here.
+# CPU pools are capped: large ones have hung in XLA CPU (the first segment's output never ready) where pools of
+# this size have not (docs/performance.md), and a CPU step costs in proportion to the batch anyway.
 CPU_MAX_BATCH = 310
 
 
