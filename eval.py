@@ -7,8 +7,9 @@
     python eval.py --quick --untrained config1      # CPU smoke run of the pipeline, untrained policy
     python eval.py --simbicon                       # the CMA-ES SIMBICON baseline (assets/baselines/simbicon.json)
 
-Writes under --out: table1.md, table1.csv, figures/*.png, videos/<policy>/*.mp4, <policy>/results.json and
-<demo>.npz (per-cell results), run_info.json (this command's exact config, package versions, device, commit).
+Writes under --out: report.html (everything below on one self-contained page), table1.md, table1.csv,
+figures/*.png, videos/<policy>/*.mp4, <policy>/results.json and <demo>.npz (per-cell results), run_info.json
+(this command's exact config, package versions, device, commit).
 Demos: velocity, rotation, noisy, tracking, joints, videos, walk (mjx_biped/eval/demos.py defines the grids;
 mjx_biped/eval/metrics.py the metrics). Rendering: MUJOCO_GL=egl on a GPU machine, osmesa on CPU (package
 libosmesa6); chosen automatically when MUJOCO_GL is unset and the videos demo runs (egl only where libEGL is found).
@@ -139,7 +140,7 @@ def main(argv=None) -> int:
         sources = [("checkpoint", p) for p in paths]
 
     from mjx_biped import provenance
-    from mjx_biped.eval import report, suite, video
+    from mjx_biped.eval import html_report, report, suite, video
 
     policies = []
     for kind, src in sources:
@@ -200,6 +201,8 @@ def main(argv=None) -> int:
         "out": str(out), "mujoco_gl": os.environ.get("MUJOCO_GL"), "videos": video_notes,
         "timings_s": {l: r["_meta"]["timings_s"] for l, r in all_results.items()},
         "total_s": time.perf_counter() - t0}, seed=args.seed)
+    page = html_report.write(out)
+    print(f"wrote {page}: Table 1, figures and videos on one page (open it in a browser)")
     return 0
 
 

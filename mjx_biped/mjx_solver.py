@@ -47,6 +47,7 @@ import threading
 
 import jax
 import jax.numpy as jnp
+from mjx_biped import _quiet_warp  # noqa: F401  (before mujoco.mjx: silences Warp's probe)
 from mujoco.mjx._src import smooth as _smooth
 from mujoco.mjx._src import solver as _solver
 

@@ -382,6 +382,9 @@ def test_tiny_grid_every_cell_evaluated(evaluated):
     assert "| tiny | 0.000 |" in md.read_text()
     figs = R.write_figures({"tiny": res}, out / "figures")
     assert len(figs) == 8 and all(f.stat().st_size > 0 for f in figs)
+    from mjx_biped.eval import html_report
+    page = html_report.write(out).read_text()
+    assert page.count('<img alt="figures/') == 8 and "| tiny |" not in page and "<td>tiny</td>" in page
     from mjx_biped.eval import suite
     back = suite.load_results(evaluated["root"] / "out")
     np.testing.assert_array_equal(back["noisy"]["arrays"]["trial_range_m"], n["trial_range_m"])

@@ -24,10 +24,11 @@ environment's ``hfield_data``; see ``mjx_biped.terrain``).
 (control steps since reset), ``truncation`` (1.0 on the step that reaches the episode length without
 termination), ``time_s``, ``speed_cmd_mps``, ``speed_knots_mps``, ``ramp_rad``, ``terrain_id``,
 ``terrain_amplitude_m``, ``tau_nm`` (filtered torques of the last substep), ``action_prev``, ``q_prev``,
-``rng``. ``state.done`` = terminated or truncated (no auto-reset here; the trainer resets).
+``phase_start`` (the RSI phase drawn at reset), ``rng``. ``state.done`` = terminated or truncated (no auto-reset
+here; the trainer resets, or Brax's ``AutoResetWrapper``: see ``_restart_info``).
 ``state.metrics``: ``reward/<term>`` for every term of ``rewards.TERMS``, ``x_m``, ``height_m``,
 ``speed_mps`` (finite difference), ``speed_cmd_mps``, ``pitch_rad``, ``terminated``, ``gait_phase``,
-``force_right_n``, ``force_left_n``.
+``force_right_n``, ``force_left_n``; keys a wrapper added to ``state.metrics`` are kept.
 """
 
 from __future__ import annotations
@@ -291,7 +292,8 @@ class BipedEnv(Env):
 
         nu = self.action_size
         info.update({
-            "rng": rng, "phase": phase, "time_s": jnp.zeros(()), "step": jnp.zeros((), jnp.int32),
+            "rng": rng, "phase": phase, "phase_start": phase, "time_s": jnp.zeros(()),
+            "step": jnp.zeros((), jnp.int32),
             "speed_cmd_mps": v_cmd, "progress": jnp.asarray(0.0 if progress is None else progress, jnp.float32),
             "truncation": jnp.zeros(()), "tau_nm": jnp.zeros((nu,)), "action_prev": jnp.zeros((7,)),
             "q_prev": q7,
@@ -335,10 +337,10 @@ class BipedEnv(Env):
         policy's, in [-1, 1]) is what the next observation reports; None = the last target over the max
         torques."""
         cfg = self.config
-        info = dict(state.info)
+        data0 = state.pipeline_state
+        info = self._restart_info(dict(state.info), data0)
         m = self.model_for(info)
         g = cfg.torque_filter_gain
-        data0 = state.pipeline_state
         x_prev = data0.qpos[model_lib.ROOT_X]
         q_prev = data0.qpos[model_lib.QPOS_JOINTS]
 
@@ -390,7 +392,8 @@ class BipedEnv(Env):
                      "q_prev": q_prev})
         obs = self._observation(data, info, q_prev, q_ref_tuple)
         obs = jnp.where(finite, obs, 0.0)
-        metrics = {f"reward/{k}": v.astype(jnp.float32) for k, v in terms.items()}
+        metrics = dict(state.metrics)   # keys a wrapper added stay (Brax's EvalWrapper adds "reward")
+        metrics.update({f"reward/{k}": v.astype(jnp.float32) for k, v in terms.items()})
         metrics.update(self._state_metrics(data, info, speed_mps=speed))
         metrics.update({"terminated": is_term.astype(jnp.float32),
                         "gait_phase": rew.gait_phase(force, cfg.contact_force_threshold_n).astype(jnp.float32),
@@ -400,6 +403,20 @@ class BipedEnv(Env):
                              metrics=metrics, info=info)
 
     # ------------------------------------------------------------------ helpers
+    def _restart_info(self, info, data):
+        """``info`` with its per-step entries back at their values after ``reset`` where the physics is at an
+        episode's first state (``data.time`` 0). Brax's ``AutoResetWrapper`` puts a finished episode's
+        ``pipeline_state`` back to its first state but keeps ``info``: this makes the episode replay from its
+        start (same command, ramp, terrain and RSI phase, as that wrapper intends). Elsewhere time 0 occurs only
+        right after ``reset``, where this changes nothing."""
+        at_start = data.time == 0.0
+        start = {"phase": info["phase_start"], "time_s": 0.0, "step": 0, "truncation": 0.0,
+                 "speed_cmd_mps": info["speed_knots_mps"][0], "tau_nm": 0.0, "action_prev": 0.0,
+                 "q_prev": data.qpos[model_lib.QPOS_JOINTS]}
+        for k, v in start.items():
+            info[k] = jnp.where(at_start, jnp.asarray(v, info[k].dtype), info[k])
+        return info
+
     def foot_contacts(self, data):
         """(normal force ``[2]`` N, active contact-point count ``[2]``) of the (right, left) foot.
         Normal force of a pyramidal condim-3 contact = the sum of its 4 pyramid-edge forces; a contact point

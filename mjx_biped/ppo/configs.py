@@ -33,6 +33,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from mjx_biped import registry
+
 
 class ConfigError(ValueError):
     """A bad flag, unknown name or impossible combination, raised before anything is compiled."""
@@ -120,7 +122,7 @@ class PPOConfig:
 @dataclass(frozen=True)
 class TrainConfig:
     name: str = "config1"
-    env: str = "biped"               # "biped" (mjx_biped.env) or "toy" (mjx_biped.ppo.toy_env, for tests/bench)
+    env: str = "biped"               # a name of mjx_biped.registry: "biped" (BipedWalk), "toy", ...
     env_overrides: dict[str, Any] = field(default_factory=dict)
     network: NetworkConfig = NetworkConfig()
     ppo: PPOConfig = PPOConfig()
@@ -250,8 +252,10 @@ def _check_schedule(s: Schedule, what: str):
 def validate(cfg: TrainConfig, num_devices: int = 1) -> None:
     """Raise ConfigError on any bad value or impossible combination. Pure Python: nothing is compiled."""
     n, p = cfg.network, cfg.ppo
-    if cfg.env not in ("biped", "toy"):
-        raise ConfigError(f"unknown env {cfg.env!r}; known: biped, toy")
+    try:
+        registry.canonical_name(cfg.env)
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
     if n.kind not in NetworkConfig.KINDS:
         raise ConfigError(f"unknown network kind {n.kind!r}; known: {', '.join(NetworkConfig.KINDS)}")
     if n.action_distribution not in NetworkConfig.DISTRIBUTIONS:

@@ -22,25 +22,16 @@ from pathlib import Path
 
 import numpy as np
 
+from mjx_biped import registry
 from mjx_biped.ppo.configs import ConfigError, TrainConfig
 
 POPULATION_FILE = "population.json"
 STOPPED_FILE = "stopped.json"
 
 
-def env_config_class(env_name: str):
-    """(config class, its member-data fields) of the named environment."""
-    if env_name == "toy":
-        from mjx_biped.ppo.toy_env import MEMBER_DATA_FIELDS, ToyEnvConfig
-        return ToyEnvConfig, MEMBER_DATA_FIELDS
-    from mjx_biped.env.config import MEMBER_DATA_FIELDS, EnvConfig
-    return EnvConfig, MEMBER_DATA_FIELDS
-
-
 def env_config(cfg: TrainConfig):
-    C, _ = env_config_class(cfg.env)
     try:
-        return C(**cfg.env_overrides)
+        return registry.make_config(cfg.env, config_overrides=cfg.env_overrides)
     except (ValueError, TypeError) as e:
         raise ConfigError(f"{member_name(cfg)}: environment config: {e}") from e
 
@@ -61,7 +52,7 @@ def static_env(env_cfg, data_fields) -> dict:
 def static_part(cfg: TrainConfig) -> str:
     """What the members of one program must share, as a canonical string: the whole TrainConfig but its name,
     seed and the environment's member-data fields."""
-    _, data_fields = env_config_class(cfg.env)
+    data_fields = registry.member_fields(cfg.env)
     env = static_env(env_config(cfg), data_fields)
     rest = dataclasses.replace(cfg, name="", seed=0, env_overrides={}).to_dict()
     return json.dumps([env, rest], sort_keys=True, default=str)
@@ -111,7 +102,7 @@ def stacked_values(env_cfgs, fields) -> dict[str, np.ndarray]:
 
 def varying_fields(cfgs) -> tuple[str, ...]:
     """The member-data fields whose values differ between the members (the program's per-member inputs)."""
-    _, data_fields = env_config_class(cfgs[0].env)
+    data_fields = registry.member_fields(cfgs[0].env)
     return differing_fields([env_config(c) for c in cfgs], data_fields)
 
 

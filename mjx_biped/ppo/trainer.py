@@ -40,6 +40,7 @@ from mjx_biped import _quiet_warp  # noqa: F401  (before brax / mujoco.mjx: sile
 from brax.training.acme import running_statistics, specs
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
+from mjx_biped import registry
 from mjx_biped.ppo import checkpoint as ckpt_lib
 from mjx_biped.ppo import losses as loss_lib
 from mjx_biped.ppo import population as pop_lib
@@ -63,13 +64,9 @@ class TrainState:
 
 
 # --------------------------------------------------------------------------------------------- environment
-def env_config_fields(env_name: str) -> tuple[type, set[str]]:
-    C, _ = pop_lib.env_config_class(env_name)
-    return C, {f.name for f in dataclasses.fields(C)}
-
-
 def check_env_overrides(cfg: TrainConfig) -> None:
-    C, names = env_config_fields(cfg.env)
+    C = registry.config_class(cfg.env)
+    names = {f.name for f in dataclasses.fields(C)}
     bad = sorted(set(cfg.env_overrides) - names)
     if bad:
         raise ConfigError(f"configuration {cfg.name!r} sets field(s) {bad} that the {cfg.env} environment's "
@@ -77,22 +74,14 @@ def check_env_overrides(cfg: TrainConfig) -> None:
 
 
 def make_env(cfg: TrainConfig):
-    """The raw (unbatched) environment and its episode length in control steps."""
+    """The raw (unbatched) environment (``mjx_biped.registry``) and its episode length in control steps."""
     check_env_overrides(cfg)
-    C, _ = env_config_fields(cfg.env)
     try:
-        env_cfg = C(**cfg.env_overrides)
+        env_cfg = registry.make_config(cfg.env, config_overrides=cfg.env_overrides)
     except (ValueError, TypeError) as e:
         raise ConfigError(f"environment config: {e}") from e
-    if cfg.env == "toy":
-        from mjx_biped.ppo.toy_env import ToyEnv
-        env = ToyEnv(env_cfg)
-        length = env_cfg.episode_length
-    else:
-        from mjx_biped.env import biped as biped_lib
-        env = biped_lib.BipedEnv(env_cfg)
-        length = env_cfg.episode_steps
-    return env, (cfg.ppo.episode_length or length)
+    env = registry.load(cfg.env, config=env_cfg)
+    return env, (cfg.ppo.episode_length or registry.episode_steps(cfg.env, env_cfg))
 
 
 # -------------------------------------------------------------------------------------------------- build
