@@ -71,8 +71,8 @@ def gl_backend(demos, gpu: bool, egl_found: bool) -> str | None:
 
 
 def _set_gl(demos):
-    """Before anything imports mujoco (it reads MUJOCO_GL on import). Seen on an H100 machine: MUJOCO_GL=egl
-    without a usable libEGL fails at ``import mujoco``, so it is only chosen where libEGL is found."""
+    """Before anything imports mujoco (it reads MUJOCO_GL on import). MUJOCO_GL=egl without a usable libEGL
+    fails at ``import mujoco``, so it is only chosen where libEGL is found."""
     if "MUJOCO_GL" in os.environ:
         return
     import ctypes.util

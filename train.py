@@ -32,7 +32,35 @@ import sys
 from pathlib import Path
 
 
+# The flags that set one TrainConfig field: (flag, section, field, type, help, may change on --resume).
+# section "ppo" / "network" is that sub-config, "run" a field of TrainConfig itself. The parser, build_config and
+# the --resume check all read this one table.
+FIELD_FLAGS = (
+    ("--num-envs", "ppo", "num_envs", int, "parallel environments", False),
+    ("--unroll-length", "ppo", "unroll_length", int, "env steps per environment per update", False),
+    ("--minibatch-size", "ppo", "minibatch_size", int, "transitions per minibatch (the paper: 256)", False),
+    ("--epochs", "ppo", "num_epochs", int, "PPO epochs per update (the paper: 5)", False),
+    ("--total-steps", "ppo", "total_env_steps", int, "total environment steps (the paper: 15 000 000)", False),
+    ("--episode-length", "ppo", "episode_length", int, "control steps before truncation (default: the env's)",
+     False),
+    ("--seed", "run", "seed", int, None, False),
+    ("--checkpoint-every", "run", "checkpoint_every_updates", int, "updates between checkpoints (0: only at the "
+     "end)", False),
+    ("--log-every", "run", "log_every_updates", int, "updates between progress lines", True),
+    ("--init-std", "network", "init_std", float, "initial action std (default 1.0, SB3's log_std_init 0)", False),
+    ("--action-distribution", "network", "action_distribution", str, "clipped_normal (default, SB3's) or "
+     "tanh_normal (brax's)", False),
+)
+# Flags that choose the run rather than one field; none may change on --resume.
+RUN_FLAGS = ("--config", "--preset", "--env", "--seeds", "--env-override", "--run-dir")
+
+
+def _dest(flag: str) -> str:
+    return flag[2:].replace("-", "_")
+
+
 def parse_args(argv=None):
+    from mjx_biped import registry
     from mjx_biped.ppo.configs import CONFIGS, SIZE_PRESETS
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
@@ -40,22 +68,14 @@ def parse_args(argv=None):
     ap.add_argument("--config", default=None, nargs="+",
                     help=f"one or more of: {', '.join(CONFIGS)} (default config1; several: a population)")
     ap.add_argument("--preset", default=None, help=f"auto (default), {', '.join(SIZE_PRESETS)}")
-    ap.add_argument("--env", default=None, help="biped (default) or toy (a small test environment)")
-    ap.add_argument("--num-envs", type=int)
-    ap.add_argument("--unroll-length", type=int, help="env steps per environment per update")
-    ap.add_argument("--minibatch-size", type=int, help="transitions per minibatch (the paper: 256)")
-    ap.add_argument("--epochs", type=int, help="PPO epochs per update (the paper: 5)")
-    ap.add_argument("--total-steps", type=int, help="total environment steps (the paper: 15 000 000)")
-    ap.add_argument("--episode-length", type=int, help="control steps before truncation (default: the env's)")
-    ap.add_argument("--seed", type=int)
+    ap.add_argument("--env", default=None, help=f"biped (default), toy (a small test environment) or a "
+                                                f"registered name: {', '.join(registry.names())}")
+    for flag, _, _, type_, help_, _ in FIELD_FLAGS:
+        ap.add_argument(flag, type=type_, help=help_)
     ap.add_argument("--seeds", type=int, nargs="+", help="train these seeds (of every --config) as a population")
-    ap.add_argument("--init-std", type=float, help="initial action std (default 1.0, SB3's log_std_init 0)")
-    ap.add_argument("--action-distribution", help="clipped_normal (default, SB3's) or tanh_normal (brax's)")
     ap.add_argument("--env-override", action="append", default=[], metavar="FIELD=VALUE",
                     help="set an environment-config field (VALUE parsed as JSON, else a string); repeatable")
     ap.add_argument("--run-dir", help="default: runs/<config>-<preset>-<UTC time>")
-    ap.add_argument("--checkpoint-every", type=int, help="updates between checkpoints (0: only at the end)")
-    ap.add_argument("--log-every", type=int, help="updates between progress lines")
     ap.add_argument("--max-updates", type=int, help="stop after this many updates in all (resume continues)")
     ap.add_argument("--resume", metavar="RUN_DIR", help="continue RUN_DIR from its latest checkpoint")
     ap.add_argument("--distributed", action="store_true", help="jax.distributed.initialize() first")
@@ -73,18 +93,21 @@ def build_config(args, backend: str, name: str | None = None):
     preset = args.preset or "auto"
     if preset == "auto":
         preset = "gpu-paper" if backend in ("gpu", "cuda", "rocm") else "cpu-smoke"
-    ppo = {k: v for k, v in dict(num_envs=args.num_envs, unroll_length=args.unroll_length,
-                                 minibatch_size=args.minibatch_size, num_epochs=args.epochs,
-                                 total_env_steps=args.total_steps, episode_length=args.episode_length).items()
-           if v is not None}
-    run = {k: v for k, v in dict(seed=args.seed, checkpoint_every_updates=args.checkpoint_every,
-                                 log_every_updates=args.log_every).items() if v is not None}
-    net = {k: v for k, v in dict(init_std=args.init_std, action_distribution=args.action_distribution).items()
-           if v is not None}
+    over = {"ppo": {}, "network": {}, "run": {}}
+    for flag, section, field, *_ in FIELD_FLAGS:
+        if getattr(args, _dest(flag)) is not None:
+            over[section][field] = getattr(args, _dest(flag))
     env_over = dict(configs.parse_env_override(x) for x in args.env_override)
     cfg = configs.make_config(name or (args.config or ["config1"])[0], preset=preset, env=args.env or "biped",
-                              env_overrides=env_over, ppo_overrides=ppo, network_overrides=net, **run)
+                              env_overrides=env_over, ppo_overrides=over["ppo"], network_overrides=over["network"],
+                              **over["run"])
     return cfg, preset
+
+
+def _fixed_on_resume(args) -> list[str]:
+    """The flags given that --resume cannot honour (the saved config is continued as it is)."""
+    flags = list(RUN_FLAGS) + [f for f, *_, resumable in FIELD_FLAGS if not resumable]
+    return [f for f in flags if getattr(args, _dest(f)) not in (None, [])]
 
 
 def main(argv=None) -> int:
@@ -108,11 +131,7 @@ def main(argv=None) -> int:
             from mjx_biped import compile_cache
             compile_cache.enable(args.compile_cache)
         if args.resume:
-            given = [f"--{k.replace('_', '-')}" for k in ("config", "preset", "env", "num_envs", "unroll_length",
-                                                          "minibatch_size", "epochs", "total_steps", "seed",
-                                                          "episode_length", "run_dir", "checkpoint_every", "init_std",
-                                                          "action_distribution", "seeds")
-                     if getattr(args, k) is not None] + (["--env-override"] if args.env_override else [])
+            given = _fixed_on_resume(args)
             if given:
                 raise configs.ConfigError(f"--resume continues the saved config; these flags cannot change it: "
                                           f"{' '.join(given)}")
@@ -142,7 +161,6 @@ def main(argv=None) -> int:
                 f"{cfgs[0].name if len(names) == 1 else 'population'}-{preset}-{stamp}")
         for c in cfgs:
             configs.validate(c, len(jax.devices()))
-            trainer.check_env_overrides(c)
         if args.max_updates is not None and args.max_updates < 1:
             raise configs.ConfigError("--max-updates must be >= 1")
     except (configs.ConfigError, ValueError, FileNotFoundError) as e:

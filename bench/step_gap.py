@@ -1,8 +1,8 @@
 """Where a control step of the evaluation's rollout costs more than the environment bench's (diagnostic).
 
-On an H100 (2026-12-16) a noisy control step cost 24.1-25.5 ms at 4 800 envs in ``bench/env_throughput.py
---policy`` (30 steps from a fresh reset) and 29.7-30.7 ms inside ``eval.py``'s pool. This times the same
-policy + environment scan in the variants between the two, one row each, same batch:
+A noisy control step can cost more inside ``eval.py``'s pool than in ``bench/env_throughput.py --policy`` (30
+steps from a fresh reset; the gap measured is in docs/performance.md). This times the same policy +
+environment scan in the variants between the two, one row each, same batch:
   A  bench-style: 30 steps, records the reward only, from ``env.reset``'s random training episodes
   B  as A from the noisy demo's trials (its speeds, planes, amplitudes)
   C  as B, 100 steps recording what the evaluation records (``rollout.record``)

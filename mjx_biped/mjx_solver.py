@@ -16,9 +16,8 @@
   branches, so every step computes its three points for every environment, converged or not.
   "while": ``jax.lax.while_loop`` of the same ``cond`` and ``body``: the same updates for every environment
   (a batched ``while_loop`` freezes an environment whose predicate is false), but the batch stops after the
-  largest number of steps any environment needs, at the price of one predicate read-back per step on a GPU.
-  Measured (H200, 4 800 noisy envs, docs/performance.md): 39 % slower than "scan"; the read-backs cost more than
-  the skipped steps save. Bit-identical trajectories on a CPU.
+  largest number of steps any environment needs, at the price of one predicate read-back per step on a GPU
+  (slower than "scan" where measured: docs/performance.md). Bit-identical trajectories on a CPU.
 
 ``EnvConfig.cholesky`` — MJX's dense Cholesky factorisations and solves: the mass matrix (``smooth.factor_m``,
 ``smooth.solve_m``: once per physics step) and the Newton step's ``H x = g`` (``solver._update_gradient``,

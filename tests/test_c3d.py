@@ -18,8 +18,9 @@ import ezc3d
 import numpy as np
 import pytest
 
-from mjx_biped.gait import c3d as gc3d
-from mjx_biped.gait.c3d import C3DGaitError, GaitConfig, read_c3d, read_gait_trial
+from mjx_biped.gait import segmentation as gseg
+from mjx_biped.gait.c3d import C3DGaitError, read_c3d
+from mjx_biped.gait.segmentation import GaitConfig, read_gait_trial
 from mjx_biped.gait.conventions import GAIT_JOINTS
 from mjx_biped.gait.cycles import N_SAMPLES, GaitCorpus
 
@@ -211,7 +212,7 @@ def test_missing_right_strike_detected(tmp_path):
     tr = read_c3d(path)
     keep = [e for e in tr.events if not (e.context == "Right" and e.label == "Foot Strike"
                                          and abs(e.time_s - truth["strikes"][1]) < 1e-3)]
-    tc = gc3d.gait_cycles(dataclasses.replace(tr, events=tuple(keep)))
+    tc = gseg.gait_cycles(dataclasses.replace(tr, events=tuple(keep)))
     # the 2-period "cycle" holds two left strikes -> rejected; the last cycle stays
     assert len(tc) == 1 and "left foot strikes" in tc.rejected[0]
     np.testing.assert_allclose(tc.start_s, truth["strikes"][2:3], atol=1e-5)
@@ -227,11 +228,11 @@ def test_sign_conventions_by_hand():
         m[f"{s}_FAL"] = m[f"{s}_FLE"] + 0.4 * np.array([np.sin(-0.2), 0, -np.cos(-0.2)])    # shank -0.2
         m[f"{s}_FCC"] = m[f"{s}_FAL"] + np.array([-0.05, 0, -0.03])
         m[f"{s}_FM1"] = m[f"{s}_FCC"] + 0.2 * np.array([np.cos(-0.2 + 0.1), 0, np.sin(-0.2 + 0.1)])  # +0.1
-    q = gc3d.sagittal_angles(m, p, u)
+    q = gseg.sagittal_angles(m, p, u)
     np.testing.assert_allclose(q, [0.3, -0.5, 0.1, 0.3, -0.5, 0.1], atol=1e-12)
     # viewed walking the other way (progression -x, mirrored markers) the angles are the same
     mirror = {k: v * np.array([-1, 1, 1]) for k, v in m.items()}
-    np.testing.assert_allclose(gc3d.sagittal_angles(mirror, -p, u), q, atol=1e-12)
+    np.testing.assert_allclose(gseg.sagittal_angles(mirror, -p, u), q, atol=1e-12)
 
 
 def test_static_ankle_offset(tmp_path):
@@ -240,7 +241,7 @@ def test_static_ankle_offset(tmp_path):
     raise_m, tilt = 0.02, np.arctan2(0.02, 0.20)
     static = tmp_path / "S01_ST.c3d"
     write_walking_c3d(static, static_angles=(0.0, 0.0, 0.0), events=False, heel_raise=raise_m)
-    off = gc3d.static_ankle_offset(static)
+    off = gseg.static_ankle_offset(static)
     np.testing.assert_allclose(off, [-tilt, -tilt], atol=1e-4)
     walk = tmp_path / "S01_C3_01.c3d"
     truth = write_walking_c3d(walk, heel_raise=raise_m)

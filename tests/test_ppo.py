@@ -446,13 +446,16 @@ def test_lstm_config_trains_and_checkpoints(tmp_path):
     assert pol.step == 2 and pol.config == cfg
     obs = jax.random.normal(jax.random.PRNGKey(5), (16, 9))
     reset = jnp.zeros(16)
-    _, a_loaded = pol.act(ts.carry, obs, reset)
+    from mjx_biped.ppo.networks import make_inference_fn
+    act = make_inference_fn(pol.nets, deterministic=True)          # what the evaluation acts with
+    _, a_loaded = act(pol.normalizer, pol.params, ts.carry, obs, reset)
     _, dp, _ = tr.nets.step(ts.normalizer, ts.params, ts.carry, obs, reset)
     np.testing.assert_allclose(np.asarray(a_loaded), np.asarray(tr.nets.distribution.mode(dp)), atol=1e-6)
     assert np.abs(np.asarray(a_loaded)).max() <= 1.0
     from mjx_biped.ppo.policy import export_policy
     export_policy(tmp_path / "run", tmp_path / "exported")
-    _, a_exported = load_policy(tmp_path / "exported").act(ts.carry, obs, reset)
+    exported = load_policy(tmp_path / "exported")
+    _, a_exported = act(exported.normalizer, exported.params, ts.carry, obs, reset)
     np.testing.assert_allclose(np.asarray(a_exported), np.asarray(a_loaded), atol=0)
     run = json.loads((tmp_path / "run" / "run.json").read_text())
     assert run["seed"] == 0 and "jax" in run["versions"] and run["devices"] and run["config"]["name"] == "config2"
@@ -476,6 +479,27 @@ def test_cli_rejects_bad_flags_quickly(tmp_path):
     assert r.returncode == 2 and "no_field" in r.stderr
     assert not (tmp_path / "x").exists()
     assert time.perf_counter() - t < 60
+
+
+def test_train_flag_table_names_real_fields_and_reaches_the_config():
+    """Every field flag of train.py sets the TrainConfig field its table names; --resume refuses all of them
+    but --log-every."""
+    import train as train_cli
+    section = {"ppo": configs.PPOConfig, "network": configs.NetworkConfig, "run": configs.TrainConfig}
+    argv, want = [], {}
+    for flag, sec, field, type_, _, _ in train_cli.FIELD_FLAGS:
+        assert field in {f.name for f in dataclasses.fields(section[sec])}, flag
+        value = {"--action-distribution": "tanh_normal", "--episode-length": 50}.get(flag, type_(7))
+        argv += [flag, str(value)]
+        want[(sec, field)] = value
+    _, args = train_cli.parse_args(argv)
+    cfg, _ = train_cli.build_config(args, "cpu")
+    for (sec, field), value in want.items():
+        assert getattr(cfg if sec == "run" else getattr(cfg, sec), field) == value, field
+    _, args = train_cli.parse_args(["--resume", "r", *argv, "--env-override", "rsi=false"])
+    refused = train_cli._fixed_on_resume(args)
+    assert "--log-every" not in refused and "--env-override" in refused
+    assert set(refused) == {f for f, *_, ok in train_cli.FIELD_FLAGS if not ok} | {"--env-override"}
 
 
 def test_cli_compile_cache(tmp_path):
@@ -535,5 +559,5 @@ def test_every_preset_sets_real_biped_env_fields(name):
     """Each configuration's environment switches are fields of mjx_biped.env.config.EnvConfig and valid."""
     from mjx_biped.env.config import EnvConfig
     cfg = make_config(name)
-    trainer.check_env_overrides(cfg)
+    configs.validate(cfg)
     EnvConfig(**cfg.env_overrides)

@@ -201,6 +201,18 @@ class BipedEnv(Env):
         q, _ = fourier.evaluate(re, im, jnp.asarray(phase, jnp.float32))
         return np.asarray(q)
 
+    def advance_reference(self, info):
+        """The episode clock one control step on: ``info`` (a new dict) with ``time_s``, ``speed_cmd_mps`` (the
+        command at the new time) and ``phase`` (advanced by ``ctrl_dt_s`` / period of that command) updated,
+        and the reference there, ``(q_ref_t, q_ref_{t+1}, q_ref_{t+10}, qdot_ref_t)``. The part of the control
+        step after the physics that needs no contact data; ``step`` and the parity twins both call it."""
+        cfg = self.config
+        time_s = info["time_s"] + cfg.ctrl_dt_s
+        v_cmd = self.command(info, time_s)
+        coeffs = self._coefficients(v_cmd)
+        phase = ref_lib.advance_phase(info["phase"], coeffs[2], cfg.ctrl_dt_s)
+        return {**info, "time_s": time_s, "speed_cmd_mps": v_cmd, "phase": phase}, self._reference(coeffs, phase)
+
     def _reference(self, coeffs, phase):
         """(q_ref_t, q_ref_{t+1}, q_ref_{t+10}, qdot_ref_t) at ``phase`` (cycles) from ``_coefficients``."""
         re, im, period = coeffs
@@ -298,7 +310,7 @@ class BipedEnv(Env):
             "truncation": jnp.zeros(()), "tau_nm": jnp.zeros((nu,)), "action_prev": jnp.zeros((7,)),
             "q_prev": q7,
         })
-        obs = self._observation(data, info, q7, q_ref_tuple)
+        obs = self.observation(data.qpos, data.qvel, info, q7, q_ref_tuple)
         metrics = {f"reward/{k}": jnp.zeros(()) for k in rew.TERMS}
         metrics.update(self._state_metrics(data, info, speed_mps=jnp.zeros(())))
         metrics.update({"terminated": jnp.zeros(()), "gait_phase": jnp.zeros(()),
@@ -360,11 +372,8 @@ class BipedEnv(Env):
         if action is None:
             action = last_target / self._max_torque
 
-        time_s = info["time_s"] + cfg.ctrl_dt_s
-        v_cmd = self.command(info, time_s)
-        coeffs = self._coefficients(v_cmd)
-        phase = ref_lib.advance_phase(info["phase"], coeffs[2], cfg.ctrl_dt_s)
-        q_ref_tuple = self._reference(coeffs, phase)
+        info, q_ref_tuple = self.advance_reference(info)
+        v_cmd = info["speed_cmd_mps"]
         q_ref, _, _, qd_ref = q_ref_tuple
 
         qpos, qvel = data.qpos, data.qvel
@@ -387,10 +396,9 @@ class BipedEnv(Env):
         step_count = info["step"] + 1
         truncation = (step_count >= cfg.episode_steps) & ~is_term
         action7 = jnp.zeros((7,)).at[self._actuated].set(action)
-        info.update({"phase": phase, "time_s": time_s, "step": step_count, "speed_cmd_mps": v_cmd,
-                     "truncation": truncation.astype(jnp.float32), "tau_nm": tau, "action_prev": action7,
-                     "q_prev": q_prev})
-        obs = self._observation(data, info, q_prev, q_ref_tuple)
+        info.update({"step": step_count, "truncation": truncation.astype(jnp.float32), "tau_nm": tau,
+                     "action_prev": action7, "q_prev": q_prev})
+        obs = self.observation(qpos, qvel, info, q_prev, q_ref_tuple)
         obs = jnp.where(finite, obs, 0.0)
         metrics = dict(state.metrics)   # keys a wrapper added stay (Brax's EvalWrapper adds "reward")
         metrics.update({f"reward/{k}": v.astype(jnp.float32) for k, v in terms.items()})
@@ -430,13 +438,17 @@ class BipedEnv(Env):
         count = active.reshape(2, 4).sum(axis=1).astype(jnp.float32)
         return force, count
 
-    def _observation(self, data, info, q_prev, q_ref_tuple):
+    def observation(self, qpos, qvel, info, q_prev, q_ref_tuple):
+        """The observation (``observation.OBS_LAYOUT``) of the physics state ``qpos`` / ``qvel`` with ``info``'s
+        command, ramp and previous action, ``q_prev`` the seven joints one control step earlier and
+        ``q_ref_tuple`` from ``advance_reference``. Public so that a twin simulator can be observed exactly
+        as the environment observes itself (``mjx_biped.parity.envloop``)."""
         q_ref, q_ref1, q_ref10, qd_ref = q_ref_tuple
         # the no-reference ablation: same layout, zeros
         keep = lambda x: jnp.where(self.config.reference_in_observation, x, 0.0)
         q_ref, q_ref1, q_ref10, qd_ref = (keep(x) for x in (q_ref, q_ref1, q_ref10, qd_ref))
-        q7, qd7 = data.qpos[model_lib.QPOS_JOINTS], data.qvel[model_lib.QPOS_JOINTS]
-        return obs_lib.build(info["speed_cmd_mps"], info["ramp_rad"], data.qvel[model_lib.ROOT_X], q_prev, q7,
+        q7, qd7 = qpos[model_lib.QPOS_JOINTS], qvel[model_lib.QPOS_JOINTS]
+        return obs_lib.build(info["speed_cmd_mps"], info["ramp_rad"], qvel[model_lib.ROOT_X], q_prev, q7,
                              q_ref, q_ref1, q_ref10, info["action_prev"], qd7, qd_ref)
 
     def _state_metrics(self, data, info, speed_mps):

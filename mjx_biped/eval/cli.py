@@ -14,7 +14,7 @@ def add_pool_arguments(parser):
     p = parser.add_argument_group("advanced: pools and MJX solver (the defaults suit a CPU and a GPU alike)")
     p.add_argument("--noisy-contact", choices=("planes", "hfield"), default="planes",
                    help="ground contact of the noisy planes: per-sphere tangent planes (default) or MuJoCo's "
-                        "height field (as in results measured before 2026-12-15; see mjx_biped.terrain)")
+                        "height field (see mjx_biped.terrain)")
     p.add_argument("--merge-table", choices=tuple(MERGE_CHOICES), default="auto",
                    help="pools of the Table-1 demos: on = velocity, rotation and noisy as one pool on the "
                         "noisy-planes environment; terrain = velocity + rotation as one pool on the plane, noisy "
@@ -22,16 +22,15 @@ def add_pool_arguments(parser):
                         "mjx_biped.eval.suite)")
     p.add_argument("--shrink", choices=("auto", "on", "off"), default="auto",
                    help="shrink a pool's batch as its trials finish (one compilation per size, all compiled "
-                        "in parallel at the start; auto: on on a GPU, where the H100's Table-1 grid takes 46-50 "
-                        "against 62 s, off on a CPU, where each size's compilation costs more than a --quick "
-                        "grid's idle slots)")
+                        "in parallel at the start; auto: on on a GPU, where it saves more than the compilations "
+                        "cost, off on a CPU; docs/performance.md)")
     p.add_argument("--solver-loop", choices=("while", "fixed"), default="while",
                    help="MJX's solver iterations as its while_loop (default) or a fixed-trip scan with the same "
                         "result and no GPU predicate reads (see mjx_biped.mjx_solver)")
     p.add_argument("--cholesky", choices=("auto", "xla", "unrolled"), default="auto",
                    help="MJX's Cholesky solves (mass matrix, Newton step): its cho_factor/cho_solve (xla) or the "
                         "same factorisation written out for XLA to fuse (unrolled; auto: unrolled on a GPU, where "
-                        "it is 1-16%% faster, xla on a CPU; see mjx_biped.mjx_solver)")
+                        "it is faster, xla on a CPU; see mjx_biped.mjx_solver)")
     p.add_argument("--linesearch", choices=("scan", "while"), default="scan",
                    help="MJX's line-search loop: its fixed-length scan (default) or a while_loop with the same "
                         "updates that stops when the batch has converged (see mjx_biped.mjx_solver)")

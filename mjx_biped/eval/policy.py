@@ -1,7 +1,7 @@
 """Policies for evaluation: a trained checkpoint restored through the ppo package, or an untrained one.
 
-Everything goes through ``mjx_biped.ppo``'s own pieces: ``policy.load_policy`` restores a checkpoint
-(config, networks, parameters, normaliser), ``networks.make_actor_critic`` builds an untrained one, and
+Everything goes through ``mjx_biped.ppo``'s own pieces: ``policy.load_policy`` (the one loader) restores a
+checkpoint (config, networks, parameters, normaliser), ``networks.make_actor_critic`` builds an untrained one, and
 ``networks.make_inference_fn(deterministic=True)`` gives the action (the distribution's mode = the clipped mean
 of the Gaussian) with the observation normaliser. A recurrent policy's hidden state is carried by the
 rollout and zeroed on the first step of every trial.
@@ -26,6 +26,7 @@ from mjx_biped import ASSETS_DIR
 from mjx_biped import model as model_lib
 from mjx_biped.env import observation as obs_lib
 from mjx_biped.ppo import networks as net_lib
+from mjx_biped.ppo import policy as policy_lib
 from mjx_biped.ppo.configs import CONFIGS, TrainConfig
 
 CHECKPOINTS_DIR = ASSETS_DIR / "checkpoints"
@@ -101,46 +102,15 @@ def untrained(name: str = "config1", seed: int = 0, env_overrides: dict | None =
     cfg = make_config(name, env_overrides=env_overrides)
     nets = _build_nets(cfg)
     params = nets.init(jax.random.PRNGKey(seed))
-    return Policy(nets, params, _mean_std(_init_normalizer()), cfg, label=f"untrained {name} (seed {seed})",
+    return Policy(nets, params, policy_lib.mean_std(_init_normalizer()), cfg, label=f"untrained {name} (seed {seed})",
                   group=f"untrained {_group(cfg)}", source=f"untrained (seed {seed})")
 
 
-def _checkpoint_dir(path: Path) -> tuple[Path, int | None]:
-    """(orbax manager directory, step or None for the latest) of a checkpoint path."""
-    if not path.exists():
-        raise FileNotFoundError(f"checkpoint {str(path)!r} does not exist")
-    if not path.is_dir():
-        raise ValueError(f"checkpoint {str(path)!r} is not a directory (expected a training run directory, "
-                         f"its checkpoints/ directory, or one numbered step)")
-    if (path / "checkpoints").is_dir():
-        return path / "checkpoints", None
-    if any(p.is_dir() and p.name.isdigit() for p in path.iterdir()):
-        return path, None
-    if path.name.isdigit():
-        return path.parent, int(path.name)
-    raise ValueError(f"{str(path)!r} holds no checkpoint (no checkpoints/ directory and no numbered step "
-                     f"directories)")
-
-
-def is_checkpoint(path) -> bool:
-    try:
-        _checkpoint_dir(Path(path))
-        return True
-    except (FileNotFoundError, ValueError):
-        return False
-
-
 def load(path, label: str | None = None) -> Policy:
-    """Restore a trained policy (parameters and normaliser) from a checkpoint path (see the module doc),
-    through ``mjx_biped.ppo.policy.load_policy``."""
-    from mjx_biped.ppo.policy import load_policy
+    """Restore a trained policy (parameters and normaliser) from a checkpoint path (see the module doc)
+    through the one loader, ``mjx_biped.ppo.policy.load_policy``, and check that it fits the biped."""
     path = Path(path)
-    directory, step = _checkpoint_dir(path)
-    try:
-        lp = load_policy(directory, step)
-    except (KeyError, TypeError) as e:
-        raise ValueError(f"{str(path)!r} is not a policy checkpoint of this code (its metadata lacks or "
-                         f"mismatches {e})") from e
+    lp = policy_lib.load_policy(path)
     cfg = lp.config
     if cfg.env != "biped":
         raise ValueError(f"{str(path)!r} was trained on env {cfg.env!r}; evaluation needs the biped env")
@@ -154,14 +124,12 @@ def load(path, label: str | None = None) -> Policy:
     if not same:
         raise ValueError(f"{str(path)!r}: the stored parameters do not fit network {cfg.network}")
     desc = CONFIGS.get(cfg.name, (None, None, cfg.name))[2]
-    return Policy(lp.nets, lp.params, _mean_std(lp.normalizer), cfg,
+    return Policy(lp.nets, lp.params, lp.normalizer, cfg,
                   label=label or f"{path.name} ({cfg.name}, step {lp.step})", group=_group(cfg),
                   source=f"{path.resolve()} (step {lp.step}; {desc})", step=lp.step)
 
 
-def _mean_std(norm):
-    """The normaliser as brax's ``NestedMeanStd`` (what ``running_statistics.normalize`` reads)."""
-    return running_statistics.NestedMeanStd(mean=jnp.asarray(norm.mean), std=jnp.asarray(norm.std))
+is_checkpoint = policy_lib.is_checkpoint
 
 
 def find_checkpoints(directory=CHECKPOINTS_DIR) -> list[Path]:

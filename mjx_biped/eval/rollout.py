@@ -30,21 +30,21 @@ Shrinking (``shrink=True``; what ``eval.py`` does on a GPU): once no trial is pe
 would idle to the end of the slowest trial. So between segments, once the running slots fit the next size of
 ``shrink_ladder(B)`` (sizes falling by 1.5x, down to 576), they are gathered (``_take``) into a batch of that
 size. Every size's segment and gather start compiling at once, on background threads (XLA compiles without
-holding the GIL), beside the first size's. On an H100 a noisy control step costs 31-34 ms at 5 935 slots and
-15-17 ms at 576: the Table-1 grid took 45.6-50.2 s warm shrinking, 62.1 s at a fixed batch
-(docs/performance.md, 2026-12-16). A gather moves whole environments, so it changes no result beyond the
-batch-size round-off noted below.
+holding the GIL), beside the first size's. On a GPU a control step of a small batch costs about half of a large
+one's, so shrinking shortens the grid (docs/performance.md). A gather moves whole environments, so it changes no
+result beyond the batch-size round-off noted below.
 
 Recorded per step (after the step): ``x_m``, ``terminated`` (env metrics), ``speed_cmd_mps``, ``phase``
 (env info), ``qpos`` (MJX state); index 0 of every trace is the state after the reset. The environment keeps
 stepping after a fall (there is no auto-reset); its ``done`` / truncation flags are ignored.
 The random key of trial i is ``fold_in(PRNGKey(seed), i)``: results do not depend on batching or padding,
 except through float32 round-off, which XLA's batched kernels make batch-size dependent and which walking
-dynamics amplify (measured on CPU, trained policy: velocity MSE 0.05694 with 205 slots, 0.05689 with 310).
+dynamics amplify (in the fourth digit of a velocity MSE: docs/performance.md).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -59,10 +59,10 @@ RECORD = ("x_m", "terminated", "speed_cmd_mps", "phase", "qpos")
 RESET_KEYS = ("speed_profile_mps", "ramp_rad", "terrain_id", "terrain_amplitude_m")
 ALWAYS_KEPT = ("x_m", "terminated", "speed_cmd_mps")
 SEGMENT_STEPS = 100
-SHRINK_MIN_BATCH = 512          # H100: a noisy step cost 15.3 ms at 576 slots and 16.5 ms at 384 (2026-12-16)
+SHRINK_MIN_BATCH = 512          # below this a GPU step costs no less (docs/performance.md): not worth a size
 SHRINK_MULTIPLE = 64
 COMPILE_THREADS = max(2, min(8, os.cpu_count() or 2))   # a shrinking ladder's sizes compile in parallel
-SHRINK_FACTOR = 1.5             # idle slots cost ~2.5-3.5 us each per step; each size costs one compilation
+SHRINK_FACTOR = 1.5             # sizes fall by this factor: idle slots against one compilation per size
 
 
 class Rollout:
@@ -180,6 +180,41 @@ class Rollout:
         ``policy`` a list of P policies (one architecture): every policy runs every trial in the one pool,
         ``values`` ``{field: [P, ...]}`` their environments' ``varying`` fields; returns a list of P such
         dicts, in order."""
+        many, n_policies, pargs, values = self._policy_inputs(policy, values)
+        demos, keep = _checked_demos(demos, max_batch)
+        trials = _plan_trials(demos, keep, n_policies, self.env.config, values)
+        B = _initial_batch(trials.n, batch, max_batch)
+        ladder = list(shrink_ladder(B, min_batch) if shrink else (B,))
+        base = jax.random.PRNGKey(seed)
+        t_start = time.perf_counter()
+
+        pool = _Pool(trials, B)
+        if progress is not None:
+            progress.reset(total=trials.total_steps)
+        state, first = self._refill(pool, np.arange(min(B, trials.n)), None, np.zeros(B, np.float32), base)
+        carry = self._initial_carry(B)
+        if shrink:                                  # every size compiles in parallel, from the start
+            self._compile_async(pargs, (state, carry), ladder)
+        while pool.running():
+            t_seg = time.perf_counter()
+            state, carry, recs = self._run_segment(pargs, pool.slot_policies(), state, carry,
+                                                   jnp.asarray(first, jnp.float32))
+            first = np.zeros(pool.batch, np.float32)
+            recs = {k: np.swapaxes(v, 0, 1) for k, v in _host(recs, keep).items()}      # [B, S, ...]
+            t_host = time.perf_counter()                 # from here to the next dispatch the device idles
+            freed, n_progress = pool.advance(recs, self.segment_steps, early_stop, t_host - t_seg)
+            if progress is not None:
+                progress.update(n_progress)
+            if freed.size and pool.pending:
+                state, first = self._refill(pool, freed, state, first, base)
+            state, carry, first = self._shrink(pool, ladder, state, carry, first)
+            pool.host_s += time.perf_counter() - t_host
+        res = pool.results(time.perf_counter() - t_start)
+        return res if many else res[0]
+
+    def _policy_inputs(self, policy, values):
+        """Check ``run_many``'s policies (one, or a list of one architecture) against this Rollout and their
+        environment ``values``; returns (many, P, the segment's policy arguments, values as a dict)."""
         many = isinstance(policy, (list, tuple))
         policies = list(policy) if many else [policy]
         if not policies or not all(self.compatible(p) for p in policies):
@@ -192,156 +227,255 @@ class Rollout:
         if any(np.shape(v)[0] != P for v in values.values()):
             raise ValueError(f"values {({k: np.shape(v) for k, v in values.items()})}: expected {P} rows")
         pargs = _policy_args(policies, values) if many else (policy.params, policy.normalizer)
-        demos = list(demos)
-        names = [d.name for d in demos]
-        if not demos or len(set(names)) != len(names):
-            raise ValueError(f"run_many needs distinct demos, got {names}")
-        env = self.env
-        S = self.segment_steps
-        keep = tuple(dict.fromkeys(ALWAYS_KEPT + tuple(k for d in demos for k in d.keep)))
-        bad = set(keep) - set(RECORD)
-        if bad:
-            raise ValueError(f"demos {names} ask for unknown traces {sorted(bad)}; known: {RECORD}")
-        if max_batch is not None and max_batch < 1:
-            raise ValueError(f"max_batch={max_batch} must be >= 1")
-        # the pool's trials: policy p's trial i of demo j is global trial p * n + offset[j] + i (n = the demos'
-        # trials); "runs" (p, j) index the outputs
-        steps = [d.n_steps(env.config.ctrl_dt_s) for d in demos]
-        sizes = [d.size for d in demos]
-        n = int(sum(sizes))
-        N = n * P
-        t_pol = np.repeat(np.arange(P), n)
-        t_demo = np.tile(np.repeat(np.arange(len(demos)), sizes), P)
-        t_run = t_pol * len(demos) + t_demo
-        t_local = np.tile(np.concatenate([np.arange(k) for k in sizes]), P)
-        t_T = np.tile(np.repeat(steps, sizes), P)
-        t_goal = np.tile(np.repeat([d.stop_on_goal for d in demos], sizes), P)
-        params = [d.reset_params(env.config.command_knots) for d in demos]
-        params = {k: np.tile(np.concatenate([p[k] for p in params]), (P,) + (1,) * (params[0][k].ndim - 1))
-                  for k in RESET_KEYS}
-        run_demo = [j for _ in range(P) for j in range(len(demos))]
-        B = int(batch or min(N, max_batch or N))
-        if B < 1:
-            raise ValueError(f"batch={batch} must be >= 1")
-        ladder = list(shrink_ladder(B, min_batch) if shrink else (B,))
-        base = jax.random.PRNGKey(seed)
-        t_start = time.perf_counter()
+        return many, P, pargs, values
 
-        out = [None] * (P * len(demos))
-        slot_trial = np.full(B, -1)
-        slot_t = np.zeros(B, np.int64)
-        pending = list(range(N))[::-1]                      # pop() takes the lowest index first
-        finished = np.zeros(N, bool)
-        x0 = np.zeros(N)
-        trial_steps = np.zeros(P * len(demos), np.int64)
-        segments = env_steps = 0
-        host_s = 0.0
-        used = [B]
-        segment_log = []
-        if progress is not None:
-            progress.reset(total=int(np.dot(sizes, steps)) * P)
+    def _refill(self, pool, slots, state, first, base):
+        """Reset ``slots`` to the next pending trials (a masked reset of the whole batch; ``state`` None: the
+        first fill, whose spare slots copy the first trial) and record their step 0; returns (state, first)."""
+        trials, slots, src, mask = pool.assign(slots, first_fill=state is None)
+        t = pool.trials
+        keys = jax.vmap(lambda i: jax.random.fold_in(base, i))(jnp.asarray(t.index[src]))
+        slot_values = {k: jnp.asarray(np.asarray(v)[t.policy[src]]) for k, v in t.values.items()}
+        fresh = self._reset(keys, *(jnp.asarray(t.reset_params[k][src]) for k in RESET_KEYS), slot_values)
+        state = fresh if state is None else self._select(jnp.asarray(mask), fresh, state)
+        pool.start(trials, slots, _host(record(fresh), t.keep))
+        return state, np.where(mask, 1.0, first)
 
-        def write(trials, cols, recs):
-            """Write ``recs[k][i]`` at (trial ``trials[i]``, step ``cols[i]``) of the owning run's traces."""
-            for j in np.unique(t_run[trials]):
-                sel = t_run[trials] == j
-                for k in keep:
-                    if k in out[j]:
-                        out[j][k][t_local[trials[sel]], cols[sel]] = recs[k][sel]
+    def _shrink(self, pool, ladder, state, carry, first):
+        """Once no trial is pending and the running slots fit the next size of ``ladder``, gather them (the
+        compiled ``_take``) into a batch of that size; returns (state, carry, first) of the batch."""
+        at = ladder.index(pool.batch)
+        size = ladder[at + 1] if at + 1 < len(ladder) else 0
+        if pool.pending or not 0 < pool.n_running() <= size:
+            return state, carry, first
+        gather = self._compiled[pool.batch, size]
+        idx = pool.gather(size)
+        state, carry = gather.result()((state, carry), jnp.asarray(idx, jnp.int32))
+        return state, carry, first[idx]
 
-        def reset_slots(slots, state, first):
-            """Give the next pending trials to ``slots``; returns (state, first)."""
-            trials = np.array([pending.pop() for _ in range(min(len(slots), len(pending)))], np.int64)
-            slots = np.asarray(slots)[:trials.size]
-            idx = np.full(B, trials[0] if state is None else -1, np.int64)   # first fill: spare slots copy trial 0
-            idx[slots] = trials
-            src = np.where(idx < 0, trials[0] if trials.size else 0, idx)
-            keys = jax.vmap(lambda i: jax.random.fold_in(base, i))(jnp.asarray(t_local[src]))
-            slot_values = {k: jnp.asarray(np.asarray(v)[t_pol[src]]) for k, v in values.items()}
-            fresh = self._reset(keys, *(jnp.asarray(params[k][src]) for k in RESET_KEYS), slot_values)
-            mask = np.zeros(B, bool)
-            mask[slots] = True
-            state = fresh if state is None else self._select(jnp.asarray(mask), fresh, state)
-            rec0 = _host(record(fresh), keep)
-            for r, j in enumerate(run_demo):
-                if out[r] is None:
-                    d = demos[j]
-                    kept = dict.fromkeys(ALWAYS_KEPT + tuple(d.keep))
-                    out[r] = {k: np.zeros((d.size, steps[j] + 1) + rec0[k].shape[1:], np.float32) for k in kept}
-            write(trials, np.zeros(trials.size, np.int64), {k: v[slots] for k, v in rec0.items()})
-            x0[trials] = rec0["x_m"][slots]
-            slot_trial[slots] = trials
-            slot_t[slots] = 0
-            first = np.where(mask, 1.0, first)
-            return state, first
 
-        state, first = reset_slots(np.arange(min(B, N)), None, np.zeros(B, np.float32))
-        carry = self._initial_carry(B)
-        if shrink:                                  # every size compiles in parallel, from the start
-            self._compile_async(pargs, (state, carry), ladder)
-        while (slot_trial >= 0).any():
-            t_seg = time.perf_counter()
-            slot_pol = t_pol[np.maximum(slot_trial, 0)]
-            state, carry, r = self._run_segment(pargs, slot_pol, state, carry, jnp.asarray(first, jnp.float32))
-            segments += 1
-            env_steps += S * B
-            first = np.zeros(B, np.float32)
-            r = {k: np.swapaxes(v, 0, 1) for k, v in _host(r, keep).items()}      # [B, S, ...]
-            t_host = time.perf_counter()                 # from here to the next dispatch the device idles
-            act = np.flatnonzero(slot_trial >= 0)
-            segment_log.append((B, act.size, t_host - t_seg))
-            rows = slot_trial[act]
-            T_rows = t_T[rows]
-            cols = slot_t[act, None] + 1 + np.arange(S)[None]                    # [A, S]
-            valid = cols <= T_rows[:, None]
-            rr, cc = np.broadcast_to(rows[:, None], cols.shape)[valid], cols[valid]
-            write(rr, cc, {k: r[k][act][valid] for k in keep})
-            n_new = valid.sum(axis=1)
-            np.add.at(trial_steps, t_run[rows], n_new)
-            slot_t[act] += n_new
-            # finished = fallen, or (goal demos: noisy planes, walk) fallen or past the goal: the metrics' own
-            # definitions applied to this segment's traces, with the trial's start position prepended
-            seg_x = np.concatenate([x0[rows, None], np.where(valid, r["x_m"][act], x0[rows, None])], axis=1)
-            seg_t = np.concatenate([np.zeros((rows.size, 1)), np.where(valid, r["terminated"][act], 0.0)], axis=1)
-            goal = t_goal[rows]
-            if goal.any():
-                finished[rows[goal]] |= M.done_for_goal(seg_x[goal], seg_t[goal], M.GOAL_M)
-            if (~goal).any():
-                finished[rows[~goal]] |= M.fall_step(seg_t[~goal]) <= S
-            over = slot_t[act] >= T_rows
-            stop = over | (early_stop & finished[rows])
-            done_slots, done_trials = act[stop], rows[stop]
-            for s_, tr in zip(done_slots, done_trials):                         # hold the last values
-                t, j = slot_t[s_], t_run[tr]
-                if t < t_T[tr]:
-                    for k in out[j]:
-                        out[j][k][t_local[tr], t + 1:] = out[j][k][t_local[tr], t]
-            if progress is not None:
-                progress.update(int(n_new.sum()) + int((t_T[done_trials] - slot_t[done_slots]).sum()))
-            slot_trial[done_slots] = -1
-            if done_slots.size and pending:
-                state, first = reset_slots(done_slots, state, first)
-            n_act = int((slot_trial >= 0).sum())
-            step_down = ladder[ladder.index(B) + 1] if shrink and ladder.index(B) + 1 < len(ladder) else 0
-            if not pending and 0 < n_act <= step_down:          # gather the running slots, one size down
-                live = np.flatnonzero(slot_trial >= 0)
-                idx = np.concatenate([live, np.full(step_down - live.size, live[0])])
-                state, carry = self._compiled[B, step_down].result()((state, carry), jnp.asarray(idx, jnp.int32))
-                first = first[idx]
-                slot_trial = np.concatenate([slot_trial[live], np.full(step_down - live.size, -1)])
-                slot_t = slot_t[idx]
-                B = step_down
-                used.append(B)
-            host_s += time.perf_counter() - t_host
-        wall = time.perf_counter() - t_start
-        res = [{} for _ in range(P)]
-        for r, j in enumerate(run_demo):
-            tr = {k: v.astype(np.float64) if v.dtype == np.float32 else v for k, v in (out[r] or {}).items()}
-            tr.update(wall_s=wall, host_s=host_s, batch=used[0], batches=tuple(used), segments=segments,
-                      segment_log=tuple(segment_log), env_steps=env_steps,
-                      trial_steps=int(trial_steps[r]), demos=tuple(names), policies=P)
-            res[r // len(demos)][demos[j].name] = tr
-        return res if many else res[0]
+@dataclasses.dataclass(frozen=True, eq=False)
+class _Trials:
+    """The trials of one ``run_many`` pool, as tables over global trials: policy p's trial i of demo j is
+    global trial p * n + offset[j] + i (n = the demos' trials); run p * len(demos) + j indexes the outputs."""
+    demos: list
+    keep: tuple                 # traces recorded: every demo's ``ALWAYS_KEPT + demo.keep``
+    steps: list                 # each demo's control steps
+    n_policies: int
+    values: dict                # the policies' environment numbers ``{field: [P, ...]}``
+    policy: np.ndarray          # [N] each trial's policy
+    run: np.ndarray             # [N] its run
+    index: np.ndarray           # [N] its index in its demo (its key: fold_in(PRNGKey(seed), index))
+    horizon: np.ndarray         # [N] its demo's control steps
+    stops_on_goal: np.ndarray   # [N] whether its demo stops at the goal
+    reset_params: dict          # RESET_KEYS -> [N, ...] its reset arguments
+    run_demo: list              # [runs] each run's demo
+
+    @property
+    def n(self) -> int:
+        """The number of trials N (every policy's)."""
+        return self.policy.size
+
+    @property
+    def total_steps(self) -> int:
+        """Control steps of every trial's whole horizon (the progress bar's total)."""
+        return int(np.dot([d.size for d in self.demos], self.steps)) * self.n_policies
+
+
+def _checked_demos(demos, max_batch):
+    """``run_many``'s demos as a list (distinct, asking for known traces) and the traces they keep; checks
+    ``max_batch``."""
+    demos = list(demos)
+    names = [d.name for d in demos]
+    if not demos or len(set(names)) != len(names):
+        raise ValueError(f"run_many needs distinct demos, got {names}")
+    keep = tuple(dict.fromkeys(ALWAYS_KEPT + tuple(k for d in demos for k in d.keep)))
+    bad = set(keep) - set(RECORD)
+    if bad:
+        raise ValueError(f"demos {names} ask for unknown traces {sorted(bad)}; known: {RECORD}")
+    if max_batch is not None and max_batch < 1:
+        raise ValueError(f"max_batch={max_batch} must be >= 1")
+    return demos, keep
+
+
+def _plan_trials(demos, keep, n_policies, env_config, values) -> _Trials:
+    """The trial tables of ``n_policies`` policies each running every trial of ``demos``."""
+    P = n_policies
+    steps = [d.n_steps(env_config.ctrl_dt_s) for d in demos]
+    sizes = [d.size for d in demos]
+    n = int(sum(sizes))
+    t_pol = np.repeat(np.arange(P), n)
+    t_demo = np.tile(np.repeat(np.arange(len(demos)), sizes), P)
+    params = [d.reset_params(env_config.command_knots) for d in demos]
+    return _Trials(
+        demos=demos, keep=keep, steps=steps, n_policies=P, values=values, policy=t_pol,
+        run=t_pol * len(demos) + t_demo,
+        index=np.tile(np.concatenate([np.arange(k) for k in sizes]), P),
+        horizon=np.tile(np.repeat(steps, sizes), P),
+        stops_on_goal=np.tile(np.repeat([d.stop_on_goal for d in demos], sizes), P),
+        reset_params={k: np.tile(np.concatenate([p[k] for p in params]), (P,) + (1,) * (params[0][k].ndim - 1))
+                      for k in RESET_KEYS},
+        run_demo=[j for _ in range(P) for j in range(len(demos))])
+
+
+def _initial_batch(n_trials, batch, max_batch) -> int:
+    """The pool's first batch size B: ``batch``, else every trial (at most ``max_batch``)."""
+    B = int(batch or min(n_trials, max_batch or n_trials))
+    if B < 1:
+        raise ValueError(f"batch={batch} must be >= 1")
+    return B
+
+
+class _Pool:
+    """The host bookkeeping of one ``run_many`` pool between segments: which trial each slot runs and how many
+    of its steps are recorded, the pending and finished trials, the traces written so far and the counters
+    that ``run_many`` returns."""
+
+    def __init__(self, trials: _Trials, batch: int):
+        self.trials = trials
+        self.batch = batch
+        self.slot_trial = np.full(batch, -1)                  # -1: idle
+        self.slot_t = np.zeros(batch, np.int64)
+        self.pending = list(range(trials.n))[::-1]           # pop() takes the lowest index first
+        self.finished = np.zeros(trials.n, bool)
+        self.x0 = np.zeros(trials.n)                          # each trial's start position
+        n_runs = trials.n_policies * len(trials.demos)
+        self.traces = [None] * n_runs
+        self.trial_steps = np.zeros(n_runs, np.int64)
+        self.segments = self.env_steps = 0
+        self.host_s = 0.0
+        self.used = [batch]
+        self.segment_log = []
+
+    def running(self) -> bool:
+        """Whether any slot still runs a trial."""
+        return bool((self.slot_trial >= 0).any())
+
+    def n_running(self) -> int:
+        """The number of slots running a trial."""
+        return int((self.slot_trial >= 0).sum())
+
+    def slot_policies(self) -> np.ndarray:
+        """Each slot's policy index (idle slots: the first trial's)."""
+        return self.trials.policy[np.maximum(self.slot_trial, 0)]
+
+    def assign(self, slots, first_fill: bool):
+        """Pop the next pending trials for ``slots``; returns (trials, the slots they take, the trial each slot
+        of the batch resets from, mask of the slots taken). The masked reset computes every slot: the others
+        reset from the first trial (first fill: they copy it) and keep their state."""
+        pending = self.pending
+        trials = np.array([pending.pop() for _ in range(min(len(slots), len(pending)))], np.int64)
+        slots = np.asarray(slots)[:trials.size]
+        idx = np.full(self.batch, trials[0] if first_fill else -1, np.int64)
+        idx[slots] = trials
+        src = np.where(idx < 0, trials[0] if trials.size else 0, idx)
+        mask = np.zeros(self.batch, bool)
+        mask[slots] = True
+        return trials, slots, src, mask
+
+    def start(self, trials, slots, rec0):
+        """Record step 0 (``rec0``: the batch's records after the reset) of ``trials``, just reset in ``slots``."""
+        self._allocate(rec0)
+        self._write(trials, np.zeros(trials.size, np.int64), {k: v[slots] for k, v in rec0.items()})
+        self.x0[trials] = rec0["x_m"][slots]
+        self.slot_trial[slots] = trials
+        self.slot_t[slots] = 0
+
+    def advance(self, recs, steps: int, early_stop: bool, seconds: float):
+        """Book one segment of ``steps`` control steps (``recs`` [B, steps, ...] on the host, ``seconds`` from
+        its dispatch to them): write the running trials' traces, mark those that fell or passed the goal, and
+        free the slots of the trials that are over; returns (the freed slots, steps of progress)."""
+        t = self.trials
+        self.segments += 1
+        self.env_steps += steps * self.batch
+        act = np.flatnonzero(self.slot_trial >= 0)
+        self.segment_log.append((self.batch, act.size, seconds))
+        rows = self.slot_trial[act]
+        valid, n_new = self._write_segment(act, rows, recs, steps)
+        self._mark_finished(act, rows, valid, recs, steps)
+        over = self.slot_t[act] >= t.horizon[rows]
+        stop = over | (early_stop & self.finished[rows])
+        done_slots, done_trials = act[stop], rows[stop]
+        self._hold_last_values(done_slots, done_trials)
+        n_progress = int(n_new.sum()) + int((t.horizon[done_trials] - self.slot_t[done_slots]).sum())
+        self.slot_trial[done_slots] = -1
+        return done_slots, n_progress
+
+    def gather(self, size: int) -> np.ndarray:
+        """Move the running slots to the front of a batch of ``size`` (padded with copies of the first running
+        slot, idle); returns the gather's indices into the current batch."""
+        live = np.flatnonzero(self.slot_trial >= 0)
+        idx = np.concatenate([live, np.full(size - live.size, live[0])])
+        self.slot_trial = np.concatenate([self.slot_trial[live], np.full(size - live.size, -1)])
+        self.slot_t = self.slot_t[idx]
+        self.batch = size
+        self.used.append(size)
+        return idx
+
+    def results(self, wall_s: float) -> list[dict]:
+        """Per policy, ``{demo name: traces}`` with the pool's counters (``run_many``'s return)."""
+        t = self.trials
+        names = tuple(d.name for d in t.demos)
+        res = [{} for _ in range(t.n_policies)]
+        for r, j in enumerate(t.run_demo):
+            tr = {k: v.astype(np.float64) if v.dtype == np.float32 else v for k, v in (self.traces[r] or {}).items()}
+            tr.update(wall_s=wall_s, host_s=self.host_s, batch=self.used[0], batches=tuple(self.used),
+                      segments=self.segments, segment_log=tuple(self.segment_log), env_steps=self.env_steps,
+                      trial_steps=int(self.trial_steps[r]), demos=names, policies=t.n_policies)
+            res[r // len(t.demos)][t.demos[j].name] = tr
+        return res
+
+    def _allocate(self, rec0):
+        """Each run's traces, zeros of its demo's length (shapes from ``rec0``), on the first fill."""
+        t = self.trials
+        for r, j in enumerate(t.run_demo):
+            if self.traces[r] is None:
+                d = t.demos[j]
+                kept = dict.fromkeys(ALWAYS_KEPT + tuple(d.keep))
+                self.traces[r] = {k: np.zeros((d.size, t.steps[j] + 1) + rec0[k].shape[1:], np.float32)
+                                  for k in kept}
+
+    def _write(self, trials, cols, recs):
+        """Write ``recs[k][i]`` at (trial ``trials[i]``, step ``cols[i]``) of the owning run's traces."""
+        t = self.trials
+        for j in np.unique(t.run[trials]):
+            sel = t.run[trials] == j
+            for k in t.keep:
+                if k in self.traces[j]:
+                    self.traces[j][k][t.index[trials[sel]], cols[sel]] = recs[k][sel]
+
+    def _write_segment(self, act, rows, recs, steps):
+        """Write the segment's records of the running slots ``act`` (trials ``rows``) up to each trial's
+        horizon; returns (which of their [A, steps] records are in it, steps recorded per slot)."""
+        cols = self.slot_t[act, None] + 1 + np.arange(steps)[None]               # [A, S]
+        valid = cols <= self.trials.horizon[rows][:, None]
+        rr, cc = np.broadcast_to(rows[:, None], cols.shape)[valid], cols[valid]
+        self._write(rr, cc, {k: recs[k][act][valid] for k in self.trials.keep})
+        n_new = valid.sum(axis=1)
+        np.add.at(self.trial_steps, self.trials.run[rows], n_new)
+        self.slot_t[act] += n_new
+        return valid, n_new
+
+    def _mark_finished(self, act, rows, valid, recs, steps):
+        """finished = fallen, or (goal demos: noisy planes, walk) fallen or past the goal: the metrics' own
+        definitions applied to this segment's traces, with the trial's start position prepended."""
+        x0 = self.x0[rows, None]
+        seg_x = np.concatenate([x0, np.where(valid, recs["x_m"][act], x0)], axis=1)
+        seg_t = np.concatenate([np.zeros((rows.size, 1)), np.where(valid, recs["terminated"][act], 0.0)], axis=1)
+        goal = self.trials.stops_on_goal[rows]
+        if goal.any():
+            self.finished[rows[goal]] |= M.done_for_goal(seg_x[goal], seg_t[goal], M.GOAL_M)
+        if (~goal).any():
+            self.finished[rows[~goal]] |= M.fall_step(seg_t[~goal]) <= steps
+
+    def _hold_last_values(self, slots, trials):
+        """Fill the steps after a stopped trial's last recorded one with its last values."""
+        for s_, tr in zip(slots, trials):
+            t, j = self.slot_t[s_], self.trials.run[tr]
+            if t < self.trials.horizon[tr]:
+                traces = self.traces[j]
+                for k in traces:
+                    traces[k][self.trials.index[tr], t + 1:] = traces[k][self.trials.index[tr], t]
 
 
 def shrink_ladder(batch: int, min_batch: int = SHRINK_MIN_BATCH, factor: float = SHRINK_FACTOR) -> tuple[int, ...]:

@@ -10,14 +10,11 @@ demos - velocity, rotation, noisy - under ``merge_table``: "all" (the GPU defaul
 the noisy environment, their flat and ramp trials being zero-amplitude profiles with the ramp
 added (``BipedEnv.contact_profile``: the same ground as the plane environment, up to float32 round-off);
 "terrain" runs the Table-1 demos of one terrain as one pool (velocity + rotation on the plane environment,
-noisy alone); "off": one pool per demo. A GPU control step costs a fixed part plus little per environment
-(H100, noisy planes: 15 ms at 576 slots, 31 ms at 5 935), so a pool costs about what its longest demo does
-alone, where separate pools pay the fixed part once each
-(``docs/performance.md``; H200: velocity + rotation as one pool 9.9 s, against 8.7 + 9.4 s as two; H100: the
-whole grid as one pool 61.8 s, against 69.7 s per terrain). Pools on one environment are padded to shared
-batch sizes (``batch_sizes``) so they share compilations; with ``shrink`` (the GPU default) a pool
-shrinks as its trials finish (``Rollout.run_many``; H100, whole grid as one pool: 45.6-50.2 s warm
-against 62.1 s at a fixed batch, one compilation per size).
+noisy alone); "off": one pool per demo. A GPU control step costs a fixed part plus little per environment, so
+a pool costs about what its longest demo does alone, where separate pools pay the fixed part once each
+(measurements: ``docs/performance.md``). Pools on one environment are padded to shared batch sizes
+(``batch_sizes``) so they share compilations; with ``shrink`` (the GPU default) a pool shrinks as its trials
+finish (``Rollout.run_many``, one compilation per size).
 
 Outputs under ``out/<policy slug>/``: ``<demo>.npz`` (the summary arrays) and ``results.json`` (scalars,
 timings per pool, the policy's source and config, the environment configs used).
@@ -65,13 +62,12 @@ class EvalConfig:
     def resolved(self, backend: str | None = None) -> "EvalConfig":
         """This config with the GPU-dependent choices decided: ``merge_table`` None -> "all" on a GPU
         backend ("terrain" with the height-field contact, which cannot hold ramps), else "off"; ``shrink``
-        None -> True on a GPU backend (a GPU step costs 16 ms at 576 slots against 31 ms at 5 935, so
-        gathering the running trials into smaller batches pays), else False (on a CPU each batch size
-        costs a compilation of tens of seconds, more than the short ``--quick`` grid's idle slots);
-        ``cholesky`` None -> "unrolled" on a GPU backend (control steps 16 % cheaper on an H200, 1-2 % on an
-        H100; the same results up to float32 rounding), else MJX's "xla". The GPU choices are the fastest of
-        those measured for the Table-1 grid (docs/performance.md, 2026-12-16). ``max_batch`` None -> no cap on
-        a GPU, ``CPU_MAX_BATCH`` on a CPU (see there)."""
+        None -> True on a GPU backend (a small batch's step costs about half a large one's there, so gathering
+        the running trials into smaller batches pays), else False (on a CPU each batch size costs a
+        compilation of tens of seconds, more than the short ``--quick`` grid's idle slots); ``cholesky`` None
+        -> "unrolled" on a GPU backend (cheaper steps, the same results up to float32 rounding), else MJX's
+        "xla". The GPU choices are the fastest measured for the Table-1 grid (docs/performance.md).
+        ``max_batch`` None -> no cap on a GPU, ``CPU_MAX_BATCH`` on a CPU (see there)."""
         if backend is None:
             import jax
             backend = jax.default_backend()

@@ -5,9 +5,9 @@
 Reads the dataset's layout only: walking trials ``DIR/<subject>/<subject>_C<k>_<nn>.c3d`` (the file's subject
 prefix equal to its folder's name, the folder directly in ``DIR``); the subject id is the folder's name, the
 trial id the file stem. Any other ``.c3d`` file under ``DIR`` is listed with the reason it was left out, and a
-directory holding no trial in that layout is refused (exit status 2). Static trials (``*_ST.c3d``) are not walking trials and are
-ignored (``--static-ankle-offset`` uses them for the ankle zero). Every trial goes through
-:func:`mjx_biped.gait.c3d.read_gait_trial`; a trial that fails is reported with its reason and skipped,
+directory holding no trial in that layout is refused (exit status 2). Static trials (``*_ST.c3d``) are not
+walking trials and are ignored (``--static-ankle-offset`` uses them for the ankle zero). Every trial goes through
+:func:`mjx_biped.gait.segmentation.read_gait_trial`; a trial that fails is reported with its reason and skipped,
 never aborting the build. Prints per-subject progress and a count summary, writes a
 :class:`~mjx_biped.gait.cycles.GaitCorpus` with its metadata (source, ``synthetic=False``, filter settings,
 per-trial errors, the dataset's citation and CC BY 4.0 licence). Exit status 1 when no cycle could be read.
@@ -26,8 +26,8 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
-from mjx_biped.gait.c3d import (DATASET_CITATION, DATASET_LICENCE, C3DGaitError, GaitConfig, corpus_from_trials,
-                                read_gait_trial, static_ankle_offset)
+from mjx_biped.gait.c3d import DATASET_CITATION, DATASET_LICENCE, C3DGaitError
+from mjx_biped.gait.segmentation import GaitConfig, corpus_from_trials, read_gait_trial, static_ankle_offset
 
 TRIAL_RE = re.compile(r"^(?P<subject>.+)_C(?P<condition>\d+)_(?P<number>\d+)\.c3d$", re.IGNORECASE)
 STATIC_RE = re.compile(r"_ST\.c3d$", re.IGNORECASE)
@@ -162,7 +162,7 @@ def main(argv=None) -> int:
         citation=DATASET_CITATION,
         licence=DATASET_LICENCE,
         attribution="Derived from the Schreiber & Moissenet (2019) dataset, CC BY 4.0; sagittal angles, cycles "
-                    "and speeds computed by mjx_biped.gait.c3d",
+                    "and speeds computed by mjx_biped.gait.segmentation",
         reader="mjx_biped.gait.c3d",
         cutoff_hz=config.cutoff_hz,
         rate_hz=config.rate_hz,

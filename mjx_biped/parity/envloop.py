@@ -2,13 +2,11 @@
 MuJoCo-C or PyBullet twin, fed back through the environment's own observation builder.
 
 ``EnvMirror`` runs the environment's control step on a twin: action clip and scaling by the max torques,
-the per-substep torque filter ``tau = g target + (1 - g) tau_prev`` over ``n_substeps`` 1 ms steps, the phase
-advance, the reference, and the observation — the last three by calling the environment's own functions
-(``BipedEnv.command``, ``_coefficients``, ``_reference``, ``_observation``, ``reference.advance_phase``) with a
-state object holding the twin's ``qpos`` / ``qvel``. (``_observation`` only reads ``data.qpos`` and
-``data.qvel``; a public ``BipedEnv.observation(qpos, qvel, info, q_prev, ref)`` would make this reuse
-official.) The episode starts from the environment's own ``reset`` state (RSI pose and spawn height), so
-every simulator starts identically. Termination uses ``rewards.terminated`` with the env's config.
+the per-substep torque filter ``tau = g target + (1 - g) tau_prev`` over ``n_substeps`` 1 ms steps, then the
+environment's own post-physics functions on the twin's ``qpos`` / ``qvel``: ``BipedEnv.advance_reference``
+(clock, command, phase, reference) and ``BipedEnv.observation``. The episode starts from the environment's own
+``reset`` state (RSI pose and spawn height), so every simulator starts identically. Termination uses
+``rewards.terminated`` with the env's config.
 
 A policy is any callable ``obs [55] (numpy) -> action [nu] in [-1, 1]``; ``ReferencePD`` is a scripted
 stand-in that reads only the observation (no trained policy is needed to exercise the harness).
@@ -17,7 +15,6 @@ stand-in that reads only the observation (no trained policy is needed to exercis
 from __future__ import annotations
 
 import dataclasses
-from types import SimpleNamespace
 
 import numpy as np
 
@@ -105,20 +102,13 @@ class EnvMirror:
         import jax
 
         from mjx_biped.env import rewards as rew
-        from mjx_biped.gait import reference as ref_lib
 
         env, cfg = self.env, self.cfg
 
         def post(info, qpos, qvel, q_prev, action7, tau):
-            time_s = info["time_s"] + cfg.ctrl_dt_s
-            v_cmd = env.command(info, time_s)
-            coeffs = env._coefficients(v_cmd)
-            phase = ref_lib.advance_phase(info["phase"], coeffs[2], cfg.ctrl_dt_s)
-            ref = env._reference(coeffs, phase)
-            info = dict(info)
-            info.update({"phase": phase, "time_s": time_s, "step": info["step"] + 1, "speed_cmd_mps": v_cmd,
-                         "tau_nm": tau, "action_prev": action7, "q_prev": q_prev})
-            obs = env._observation(SimpleNamespace(qpos=qpos, qvel=qvel), info, q_prev, ref)
+            info, ref = env.advance_reference(info)
+            info.update({"step": info["step"] + 1, "tau_nm": tau, "action_prev": action7, "q_prev": q_prev})
+            obs = env.observation(qpos, qvel, info, q_prev, ref)
             x = qpos[model_lib.ROOT_X]
             height = qpos[model_lib.ROOT_Z] - env.ground_height(info, x)
             return info, obs, rew.terminated(height, qpos[model_lib.QPOS_JOINTS.start], cfg)

@@ -182,7 +182,7 @@ SIZE_PRESETS: dict[str, dict[str, Any]] = {
     "gpu-paper": dict(total_env_steps=15_000_000, num_envs=8192, unroll_length=16, minibatch_size=256),
     # Throughput-oriented: 8192 envs x 20 steps = 163 840 samples / update (92 updates) in 32 minibatches of
     # 5120 per epoch (the paper's 32 minibatches per epoch, each 20x larger): 20x fewer gradient steps than the
-    # paper; measured on an H100 to learn too slowly for 15 M steps (docs/training/h100_config1_15M).
+    # paper; it learns too slowly for 15 M steps (docs/training/README.md).
     "gpu": dict(total_env_steps=15_000_000, num_envs=8192, unroll_length=20, minibatch_size=5120),
     # The shipped CPU policy's recipe: 256 envs x 20 steps, the paper's minibatch, 6 M steps (about an hour on
     # a 2-core CPU).
@@ -250,7 +250,8 @@ def _check_schedule(s: Schedule, what: str):
 
 
 def validate(cfg: TrainConfig, num_devices: int = 1) -> None:
-    """Raise ConfigError on any bad value or impossible combination. Pure Python: nothing is compiled."""
+    """Raise ConfigError on any bad value or impossible combination, the environment-config fields that
+    ``env_overrides`` sets included (the environment's config class is imported; nothing is compiled)."""
     n, p = cfg.network, cfg.ppo
     try:
         registry.canonical_name(cfg.env)
@@ -322,3 +323,9 @@ def validate(cfg: TrainConfig, num_devices: int = 1) -> None:
                           "keep_checkpoints >= 1")
     if not isinstance(cfg.env_overrides, dict):
         raise ConfigError("env_overrides must be a dict")
+    C = registry.config_class(cfg.env)
+    names = {f.name for f in dataclasses.fields(C)}
+    bad = sorted(set(cfg.env_overrides) - names)
+    if bad:
+        raise ConfigError(f"configuration {cfg.name!r} sets field(s) {bad} that the {cfg.env} environment's "
+                          f"config ({C.__module__}.{C.__name__}) does not have; its fields: {sorted(names)}")

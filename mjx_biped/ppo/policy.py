@@ -1,15 +1,16 @@
-"""Load a trained policy from a checkpoint for evaluation (no environment, no optimizer needed).
+"""The one loader of trained policies (evaluation, parity, export and tests all use it); no environment and no
+optimizer state are needed.
 
-    pol = load_policy("runs/config1-gpu-.../")           # a run directory or its checkpoints/ directory
-    carry = pol.initial_carry(num_envs)
-    carry, action = pol.act(carry, obs, reset)            # deterministic (the Gaussian's mean, clipped)
+    pol = load_policy("runs/config1-gpu-.../")           # a run directory, its checkpoints/ or one step
+    act = make_inference_fn(pol.nets, deterministic=True)
+    carry, action = act(pol.normalizer, pol.params, pol.nets.initial_carry(B), obs, reset)
 
 ``python -m mjx_biped.ppo.policy export RUN_DIR OUT_DIR`` writes a small policy-only checkpoint (parameters,
 normaliser, config; no optimizer or environment state) that ``load_policy`` reads the same way, for shipping
 in ``assets/checkpoints/``.
 
 ``reset`` (float/bool per environment) zeroes the recurrent state where an episode starts; the MLP ignores
-it. ``act`` is pure and jittable (vmap over environments is already built in: obs is [B, obs_size]).
+it. The inference function is pure and jittable (batched: obs is [B, obs_size]).
 """
 
 from __future__ import annotations
@@ -30,6 +31,9 @@ from mjx_biped.ppo.networks import ActorCritic, make_actor_critic
 
 @dataclasses.dataclass
 class LoadedPolicy:
+    """A checkpoint's policy: its training config, networks (static structure), parameters, observation
+    normaliser (brax ``NestedMeanStd``), step and metadata. ``networks.make_inference_fn(nets,
+    deterministic=True)`` acts with it (what ``mjx_biped.eval.policy.Policy`` does)."""
     config: TrainConfig
     nets: ActorCritic
     params: Any
@@ -37,40 +41,67 @@ class LoadedPolicy:
     step: int
     meta: dict
 
-    def initial_carry(self, batch: int):
-        return self.nets.initial_carry(batch)
 
-    def act(self, carry, obs, reset, key=None, deterministic: bool = True):
-        carry, dist_params, _ = self.nets.step(self.normalizer, self.params, carry, obs,
-                                               jnp.asarray(reset, jnp.float32))
-        if deterministic:
-            return carry, self.nets.distribution.mode(dist_params)
-        return carry, self.nets.distribution.sample(dist_params, key)
-
-
-def _checkpoint_dir(path) -> Path:
+def checkpoint_dir(path) -> tuple[Path, int | None]:
+    """(orbax manager directory, step or None for the latest) of a checkpoint path: a training run directory
+    (holding ``checkpoints/``), an orbax directory (holding numbered steps) or one numbered step inside it.
+    Raises FileNotFoundError / ValueError naming the path otherwise."""
     path = Path(path)
-    return path / "checkpoints" if (path / "checkpoints").is_dir() else path
+    if not path.exists():
+        raise FileNotFoundError(f"checkpoint {str(path)!r} does not exist")
+    if not path.is_dir():
+        raise ValueError(f"checkpoint {str(path)!r} is not a directory (expected a training run directory, "
+                         f"its checkpoints/ directory, or one numbered step)")
+    if (path / "checkpoints").is_dir():
+        return path / "checkpoints", None
+    if any(p.is_dir() and p.name.isdigit() for p in path.iterdir()):
+        return path, None
+    if path.name.isdigit():
+        return path.parent, int(path.name)
+    raise ValueError(f"{str(path)!r} holds no checkpoint (no checkpoints/ directory and no numbered step "
+                     f"directories)")
+
+
+def is_checkpoint(path) -> bool:
+    try:
+        checkpoint_dir(path)
+        return True
+    except (FileNotFoundError, ValueError):
+        return False
+
+
+def mean_std(norm) -> running_statistics.NestedMeanStd:
+    """An observation normaliser (a checkpoint's ``{"mean", "std"}`` dict, brax's running-statistics state or
+    a ``NestedMeanStd``) as the ``NestedMeanStd`` that ``running_statistics.normalize`` reads."""
+    get = (lambda k: norm[k]) if isinstance(norm, dict) else (lambda k: getattr(norm, k))
+    return running_statistics.NestedMeanStd(mean=jnp.asarray(get("mean")), std=jnp.asarray(get("std")))
+
+
+def _restore(path, step):
+    directory, path_step = checkpoint_dir(path)
+    return ckpt_lib.restore_params(directory, path_step if step is None else step)
 
 
 def load_policy(path, step: int | None = None) -> LoadedPolicy:
-    state, meta, step = ckpt_lib.restore_params(_checkpoint_dir(path), step)
-    cfg = TrainConfig.from_dict(meta["train_config"])
-    nets = make_actor_critic(cfg.network, meta["observation_size"], meta["action_size"],
-                             cfg.ppo.normalize_observations)
-    norm = state["normalizer"]
-    get = (lambda k: norm[k]) if isinstance(norm, dict) else (lambda k: getattr(norm, k))
-    normalizer = running_statistics.NestedMeanStd(mean=jnp.asarray(get("mean")), std=jnp.asarray(get("std")))
+    """The policy of a checkpoint path (see ``checkpoint_dir``) at ``step`` (default: the path's step, or the
+    latest). A checkpoint whose metadata this code cannot read raises a ValueError naming the path."""
+    state, meta, step = _restore(path, step)
+    try:
+        cfg = TrainConfig.from_dict(meta["train_config"])
+        nets = make_actor_critic(cfg.network, meta["observation_size"], meta["action_size"],
+                                 cfg.ppo.normalize_observations)
+    except (KeyError, TypeError) as e:
+        raise ValueError(f"{str(path)!r} is not a policy checkpoint of this code (its metadata lacks or "
+                         f"mismatches {e})") from e
     params = jax.tree.map(jnp.asarray, state["params"])
-    return LoadedPolicy(cfg, nets, params, normalizer, int(step), meta)
+    return LoadedPolicy(cfg, nets, params, mean_std(state["normalizer"]), int(step), meta)
 
 
 def export_policy(path, out_dir, step: int | None = None) -> Path:
     """Write parameters + normaliser (mean, std) + metadata of a training checkpoint as a policy checkpoint."""
-    state, meta, step = ckpt_lib.restore_params(_checkpoint_dir(path), step)
-    norm = state["normalizer"]
-    get = (lambda k: norm[k]) if isinstance(norm, dict) else (lambda k: getattr(norm, k))
-    small = {"params": state["params"], "normalizer": {"mean": get("mean"), "std": get("std")}}
+    state, meta, step = _restore(path, step)
+    norm = mean_std(state["normalizer"])
+    small = {"params": state["params"], "normalizer": {"mean": norm.mean, "std": norm.std}}
     meta = dict(meta, exported_from=str(Path(path).resolve()), exported_step=int(step))
     return ckpt_lib.save(Path(out_dir), int(step), small, meta, keep=None)
 

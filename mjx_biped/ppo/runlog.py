@@ -23,6 +23,14 @@ FIRST = ("update", "env_steps", "wall_s", "steps_per_s", "episode/reward", "epis
          "episode/speed_error_mps", "learning_rate", "entropy_coef", "progress")
 
 
+def fmt_duration(s: float) -> str:
+    """Seconds as H:MM:SS ("?" when not finite)."""
+    if not math.isfinite(s):
+        return "?"
+    s = int(round(s))
+    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}"
+
+
 def write_config(run_dir: Path, cfg) -> None:
     run_dir.mkdir(parents=True, exist_ok=True)
     tmp = run_dir / "config.json.tmp"
@@ -45,7 +53,6 @@ def _speed_error_key(row: dict) -> str | None:
 
 
 def progress_line(row: dict, last_update: int, samples_per_update: int, eta_s: float) -> str:
-    from mjx_biped.ppo.trainer import fmt_duration
 
     total = last_update * samples_per_update
 

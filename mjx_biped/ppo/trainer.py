@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import math
 import signal
 import threading
 import time
@@ -45,8 +44,9 @@ from mjx_biped.ppo import checkpoint as ckpt_lib
 from mjx_biped.ppo import losses as loss_lib
 from mjx_biped.ppo import population as pop_lib
 from mjx_biped.ppo import rollout as rollout_lib
+from mjx_biped.ppo import runlog
 from mjx_biped.ppo import schedules
-from mjx_biped.ppo.configs import ConfigError, TrainConfig, validate
+from mjx_biped.ppo.configs import ConfigError, PPOConfig, TrainConfig, validate
 from mjx_biped.ppo.networks import ActorCritic, make_actor_critic
 
 AXIS = "d"
@@ -64,18 +64,8 @@ class TrainState:
 
 
 # --------------------------------------------------------------------------------------------- environment
-def check_env_overrides(cfg: TrainConfig) -> None:
-    C = registry.config_class(cfg.env)
-    names = {f.name for f in dataclasses.fields(C)}
-    bad = sorted(set(cfg.env_overrides) - names)
-    if bad:
-        raise ConfigError(f"configuration {cfg.name!r} sets field(s) {bad} that the {cfg.env} environment's "
-                          f"config ({C.__module__}.{C.__name__}) does not have; its fields: {sorted(names)}")
-
-
 def make_env(cfg: TrainConfig):
     """The raw (unbatched) environment (``mjx_biped.registry``) and its episode length in control steps."""
-    check_env_overrides(cfg)
     try:
         env_cfg = registry.make_config(cfg.env, config_overrides=cfg.env_overrides)
     except (ValueError, TypeError) as e:
@@ -149,154 +139,216 @@ def build(cfg: TrainConfig, devices=None, env=None, members: int = 1, varying=()
     optimizer = make_optimizer(p)
     mesh = Mesh(np.asarray(devices), (AXIS,))
     spec = _specs(members > 1)
+    program = _Program(p=p, raw_env=raw_env, env=env_w, episode_length=episode_length, truncates=truncates,
+                       nets=nets, optimizer=optimizer, obs_size=obs_size, n_local=p.num_envs // D,
+                       mb_local=p.minibatch_size // D)
+    init_fn = _make_init_fn(program, mesh, spec, members)
+    update_fn = _make_update_fn(program, mesh, spec, members)
+    return Trainer(cfg, env_w, raw_env, nets, optimizer, mesh, spec, init_fn, update_fn, int(members), varying)
 
-    n_local = p.num_envs // D
-    T = p.unroll_length
-    samples = p.samples_per_update
-    mb_local = p.minibatch_size // D
-    n_minibatches = samples // p.minibatch_size
-    total = p.total_env_steps
 
+@dataclasses.dataclass(frozen=True, eq=False)
+class _Program:
+    """What one device's init and update are traced from besides their inputs: the PPO settings, the
+    environment, networks and optimizer, and the per-device sizes."""
+    p: PPOConfig
+    raw_env: Any
+    env: Any                  # raw_env wrapped for training (vmap + episode)
+    episode_length: int
+    truncates: bool           # the raw environment truncates its episodes itself
+    nets: ActorCritic
+    optimizer: optax.GradientTransformation
+    obs_size: int
+    n_local: int              # environments per device
+    mb_local: int             # samples per device in a minibatch
+
+    @property
+    def n_minibatches(self) -> int:
+        """Minibatches per epoch."""
+        return self.p.samples_per_update // self.p.minibatch_size
+
+
+def _make_init_fn(program: _Program, mesh: Mesh, spec: TrainState, members: int) -> Callable:
+    """The jitted init: key -> TrainState (members > 1: keys [M, 2] -> the members' states, stacked)."""
     # The initial environment state is a placeholder that is done everywhere: the first rollout step replaces
     # every environment by the first update's reset state (the rollout's lazy reset), so that ``init`` compiles
     # no environment code (on a GPU the environment is most of what there is to compile).
-    env_shape = jax.eval_shape(lambda k: env_w.reset(jax.random.split(k, n_local)), jax.random.PRNGKey(0))
-
-    def init_local(key):
-        k_params, k_run = jax.random.split(key)
-        params = nets.init(k_params)
-        normalizer = running_statistics.init_state(specs.Array((obs_size,), jnp.dtype("float32")))
-        env_state = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), env_shape)
-        env_state = env_state.replace(done=jnp.ones_like(env_state.done))
-        ts = TrainState(params=params, opt_state=optimizer.init(params), normalizer=normalizer,
-                        env_state=env_state, carry=nets.initial_carry(n_local), key=k_run,
-                        update=jnp.zeros((), jnp.int32))
-        return _strong(ts)
-
-    def update_local(ts: TrainState, values=None):
-        # a member's environment: the shared one with this member's data fields (traced) set
-        env_m = env_w if not values else rollout_lib.wrap_for_training(
-            raw_env.with_member_values(values), episode_length, truncates)
-        dev = jax.lax.axis_index(AXIS)
-        key, k_reset, k_roll, k_sgd = jax.random.split(ts.key, 4)
-        local = lambda k: jax.random.fold_in(k, dev)
-        local_rows = lambda x: jax.lax.dynamic_slice_in_dim(x, dev * n_local, n_local, axis=0)
-        reset_state = env_m.reset(local_rows(jax.random.split(k_reset, p.num_envs)))
-        steps_before = ts.update * samples
-        progress0 = schedules.progress_at(steps_before, total)
-        state, carry, carry0, data, stats = rollout_lib.unroll(
-            env_m, nets, ts.normalizer, ts.params, ts.env_state, reset_state, ts.carry, k_roll,
-            progress0, jnp.float32(p.num_envs / total), T, local_rows=local_rows, num_envs_global=p.num_envs)
-        _, _, bootstrap = nets.step(ts.normalizer, ts.params, carry, state.obs, state.done)
-        vs, adv = loss_lib.compute_advantages(
-            data.reward, data.value, bootstrap, data.discount, data.truncation, gamma=p.discount,
-            lam=p.gae_lambda, mode=p.advantage, reward_scaling=p.reward_scaling)
-
-        progress1 = schedules.progress_at((ts.update + 1) * samples, total)
-        lr = schedules.value(p.learning_rate, progress1)
-        ent = schedules.value(p.entropy_coef, progress1)
-        opt_state = ts.opt_state._replace(hyperparams={**ts.opt_state.hyperparams, "learning_rate": lr})
-        batch = loss_lib.Batch(obs=data.obs, raw_action=data.raw_action, log_prob=data.log_prob,
-                               advantage=adv, value_target=vs, reset=data.reset)   # [T, n_local]
-        def sgd_step(carry, mb, entropy_coef):
-            params, opt_state, stopped = carry
-            batch, carry0, key = mb
-            grad_fn = jax.value_and_grad(loss_lib.ppo_loss, has_aux=True)
-            (_, metrics), grads = grad_fn(params, ts.normalizer, batch, carry0, key, nets=nets,
-                                          clip_epsilon=p.clip_epsilon, entropy_coef=entropy_coef,
-                                          vf_coef=p.vf_coef, normalize_advantage=p.normalize_advantage,
-                                          axis_name=AXIS)
-            grads = jax.lax.pmean(grads, AXIS)
-            metrics = jax.lax.pmean(metrics, AXIS)
-            stop = stopped
-            if p.target_kl is not None:
-                stop = jnp.logical_or(stopped, metrics["approx_kl"] > 1.5 * p.target_kl)
-
-            # a select, not lax.cond: a conditional costs a device-to-host copy of its predicate (a stream
-            # synchronisation) per minibatch on a GPU; the update is computed either way, kept unless stopped
-            updates, new_opt = optimizer.update(grads, opt_state, params)
-            keep_old = lambda new, old: jnp.where(stop, old, new)
-            params = jax.tree.map(keep_old, optax.apply_updates(params, updates), params)
-            opt_state = jax.tree.map(keep_old, new_opt, opt_state)
-            metrics["sgd_steps"] = 1.0 - stop.astype(jnp.float32)
-            return (params, opt_state, stop), metrics
-
-        def epoch(c, k):
-            k_perm, k_loss = jax.random.split(local(k))
-            if nets.recurrent:
-                segs = mb_local // T
-                perm = jax.random.permutation(k_perm, n_local)
-                mbs = jax.tree.map(lambda x: jnp.swapaxes(
-                    jnp.take(x, perm, axis=1).reshape((T, n_minibatches, segs) + x.shape[2:]), 0, 1), batch)
-                c0 = jax.tree.map(lambda x: jnp.take(x, perm, axis=0).reshape(
-                    (n_minibatches, segs) + x.shape[1:]), carry0)
-            else:
-                perm = jax.random.permutation(k_perm, T * n_local)
-                mbs = jax.tree.map(lambda x: jnp.take(x.reshape((T * n_local,) + x.shape[2:]), perm, axis=0)
-                                   .reshape((n_minibatches, mb_local) + x.shape[2:]), batch)
-                c0 = jnp.zeros((n_minibatches,))
-            keys = jax.random.split(k_loss, n_minibatches)
-            if not nets.recurrent:
-                body = lambda cc, xs: sgd_step(cc, (xs[0], (), xs[2]), ent)
-            else:
-                body = lambda cc, xs: sgd_step(cc, xs, ent)
-            c, m = jax.lax.scan(body, c, (mbs, c0, keys))
-            return c, m
-
-        (params, opt_state, stopped), m = jax.lax.scan(
-            epoch, (ts.params, opt_state, jnp.asarray(False)), jax.random.split(k_sgd, p.num_epochs))
-        normalizer = ts.normalizer
-        if p.normalize_observations:
-            normalizer = running_statistics.update(ts.normalizer, data.obs, pmap_axis_name=AXIS)
-
-        psum = lambda x: jax.lax.psum(jnp.sum(x), AXIS)
-        count = psum(stats.count)
-        per_ep = lambda s: jnp.where(count > 0, psum(s) / jnp.maximum(count, 1.0), jnp.nan)
-        n_steps = jnp.float32(T * p.num_envs)
-        metrics = {k: jnp.mean(v) for k, v in m.items() if k != "sgd_steps"}
-        metrics.update({
-            "sgd_steps": jnp.sum(m["sgd_steps"]), "kl_stopped": stopped.astype(jnp.float32),
-            "learning_rate": lr, "entropy_coef": ent, "progress": progress1,
-            "episodes": count, "episode/reward": per_ep(stats.reward), "episode/length": per_ep(stats.length),
-            "reward_per_step": psum(data.reward) / n_steps,
-            "done_fraction": psum(1.0 - data.discount) / n_steps,
-            "value_mean": psum(data.value) / n_steps, "advantage_std": jnp.sqrt(psum(adv ** 2) / n_steps),
-        })
-        for k in stats.metrics:
-            metrics[f"episode/{k}"] = per_ep(stats.metrics[k])
-        for k in stats.step_metrics:
-            metrics[f"step/{k}"] = psum(stats.step_metrics[k]) / n_steps
-        if "speed_error_mps" in stats.step_metrics:
-            # |episode-mean speed - episode-mean commanded speed| over the episodes that ended
-            metrics["episode/speed_error_mps"] = per_ep(stats.speed_error)
-        new = TrainState(params=params, opt_state=opt_state, normalizer=normalizer, env_state=state,
-                         carry=carry, key=key, update=ts.update + 1)
-        return new, metrics
-
-    def guarded(ts, values=None, active=True):
-        """The update, applied only where its loss and new parameters are finite (and the member is active):
-        otherwise the state stays the one before it; ``finite_loss`` / ``finite_params`` say which failed."""
-        new, metrics = update_local(ts, values)
-        loss_ok = jnp.isfinite(metrics["total_loss"])
-        params_ok = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(new.params)]))
-        keep = active & loss_ok & params_ok
-        new = jax.tree.map(lambda n, o: jnp.where(keep, n, o), new, ts)
-        return new, {**metrics, "finite_loss": loss_ok.astype(jnp.float32),
-                     "finite_params": params_ok.astype(jnp.float32)}
-
-    init_fn = jax.jit(jax.shard_map(init_local, mesh=mesh, in_specs=P(), out_specs=_specs(), check_vma=False))
+    env_shape = jax.eval_shape(lambda k: program.env.reset(jax.random.split(k, program.n_local)),
+                               jax.random.PRNGKey(0))
+    init_one = jax.jit(jax.shard_map(lambda key: _init_local(program, env_shape, key), mesh=mesh, in_specs=P(),
+                                     out_specs=_specs(), check_vma=False))
     if members > 1:
         # the members' initial states are the single runs' ones, stacked (a vmapped init program hung
         # intermittently on the CPU; docs/performance.md, "Populations of seeds")
-        init_one = init_fn
-        init_fn = lambda keys: stack_members([init_one(k) for k in keys], mesh, spec)
+        return lambda keys: stack_members([init_one(k) for k in keys], mesh, spec)
+    return init_one
+
+
+def _make_update_fn(program: _Program, mesh: Mesh, spec: TrainState, members: int) -> Callable:
+    """The jitted update over the mesh, its input state donated: TrainState -> (TrainState, metrics); members
+    > 1: the guarded update vmapped over the members, (TrainState, values, active [M]) -> (TrainState,
+    metrics [M])."""
+    guarded = lambda ts, values=None, active=True: _guarded_update(program, ts, values, active)
+    if members > 1:
         step_fn, in_specs = jax.vmap(guarded), (spec, P(), P())
     else:
         step_fn, in_specs = (lambda ts: guarded(ts)), (spec,)
-    update_fn = jax.jit(jax.shard_map(step_fn, mesh=mesh, in_specs=in_specs, out_specs=(spec, P()),
-                                      check_vma=False),
-                        donate_argnums=0)
-    return Trainer(cfg, env_w, raw_env, nets, optimizer, mesh, spec, init_fn, update_fn, int(members), varying)
+    return jax.jit(jax.shard_map(step_fn, mesh=mesh, in_specs=in_specs, out_specs=(spec, P()), check_vma=False),
+                   donate_argnums=0)
+
+
+def _init_local(program: _Program, env_shape, key) -> TrainState:
+    """One device's initial state: fresh parameters, optimizer state and normaliser, and a placeholder
+    environment state (zeros shaped like ``env_shape``) that is done everywhere."""
+    nets = program.nets
+    k_params, k_run = jax.random.split(key)
+    params = nets.init(k_params)
+    normalizer = running_statistics.init_state(specs.Array((program.obs_size,), jnp.dtype("float32")))
+    env_state = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), env_shape)
+    env_state = env_state.replace(done=jnp.ones_like(env_state.done))
+    ts = TrainState(params=params, opt_state=program.optimizer.init(params), normalizer=normalizer,
+                    env_state=env_state, carry=nets.initial_carry(program.n_local), key=k_run,
+                    update=jnp.zeros((), jnp.int32))
+    return _strong(ts)
+
+
+def _guarded_update(program: _Program, ts: TrainState, values=None, active=True):
+    """The update, applied only where its loss and new parameters are finite (and the member is active):
+    otherwise the state stays the one before it; ``finite_loss`` / ``finite_params`` say which failed."""
+    new, metrics = _update_local(program, ts, values)
+    loss_ok = jnp.isfinite(metrics["total_loss"])
+    params_ok = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(new.params)]))
+    keep = active & loss_ok & params_ok
+    new = jax.tree.map(lambda n, o: jnp.where(keep, n, o), new, ts)
+    return new, {**metrics, "finite_loss": loss_ok.astype(jnp.float32),
+                 "finite_params": params_ok.astype(jnp.float32)}
+
+
+def _update_local(program: _Program, ts: TrainState, values=None):
+    """One device's PPO update: roll out its environments, compute advantages, run the epochs of minibatch
+    SGD and update the normaliser; returns (the new state, the update's metrics)."""
+    p, nets, n_local = program.p, program.nets, program.n_local
+    T, samples, total = p.unroll_length, p.samples_per_update, p.total_env_steps
+    env_m = _member_env(program, values)
+    dev = jax.lax.axis_index(AXIS)
+    key, k_reset, k_roll, k_sgd = jax.random.split(ts.key, 4)
+    local_rows = lambda x: jax.lax.dynamic_slice_in_dim(x, dev * n_local, n_local, axis=0)
+    reset_state = env_m.reset(local_rows(jax.random.split(k_reset, p.num_envs)))
+    steps_before = ts.update * samples
+    progress0 = schedules.progress_at(steps_before, total)
+    state, carry, carry0, data, stats = rollout_lib.unroll(
+        env_m, nets, ts.normalizer, ts.params, ts.env_state, reset_state, ts.carry, k_roll,
+        progress0, jnp.float32(p.num_envs / total), T, local_rows=local_rows, num_envs_global=p.num_envs)
+    _, _, bootstrap = nets.step(ts.normalizer, ts.params, carry, state.obs, state.done)
+    vs, adv = loss_lib.compute_advantages(
+        data.reward, data.value, bootstrap, data.discount, data.truncation, gamma=p.discount,
+        lam=p.gae_lambda, mode=p.advantage, reward_scaling=p.reward_scaling)
+
+    progress1 = schedules.progress_at((ts.update + 1) * samples, total)
+    lr = schedules.value(p.learning_rate, progress1)
+    ent = schedules.value(p.entropy_coef, progress1)
+    opt_state = ts.opt_state._replace(hyperparams={**ts.opt_state.hyperparams, "learning_rate": lr})
+    batch = loss_lib.Batch(obs=data.obs, raw_action=data.raw_action, log_prob=data.log_prob,
+                           advantage=adv, value_target=vs, reset=data.reset)   # [T, n_local]
+    epoch = lambda c, k: _epoch(program, ts.normalizer, batch, carry0, ent, dev, c, k)
+    (params, opt_state, stopped), m = jax.lax.scan(
+        epoch, (ts.params, opt_state, jnp.asarray(False)), jax.random.split(k_sgd, p.num_epochs))
+    normalizer = ts.normalizer
+    if p.normalize_observations:
+        normalizer = running_statistics.update(ts.normalizer, data.obs, pmap_axis_name=AXIS)
+    metrics = _update_metrics(p, m, stopped, lr, ent, progress1, data, stats, adv)
+    new = TrainState(params=params, opt_state=opt_state, normalizer=normalizer, env_state=state,
+                     carry=carry, key=key, update=ts.update + 1)
+    return new, metrics
+
+
+def _member_env(program: _Program, values):
+    """A member's training environment: the shared one with this member's data fields ``values`` (traced) set;
+    the shared one itself without values."""
+    if not values:
+        return program.env
+    return rollout_lib.wrap_for_training(program.raw_env.with_member_values(values), program.episode_length,
+                                         program.truncates)
+
+
+def _epoch(program: _Program, normalizer, batch, carry0, entropy_coef, dev, c, k):
+    """One epoch (a ``lax.scan`` step over epochs): shuffle this device's samples (whole environments for a
+    recurrent policy) into minibatches and run an SGD step on each; ``c`` = (params, opt_state, stopped)."""
+    nets, T, n_local = program.nets, program.p.unroll_length, program.n_local
+    mb_local, n_minibatches = program.mb_local, program.n_minibatches
+    k_perm, k_loss = jax.random.split(jax.random.fold_in(k, dev))
+    if nets.recurrent:
+        segs = mb_local // T
+        perm = jax.random.permutation(k_perm, n_local)
+        mbs = jax.tree.map(lambda x: jnp.swapaxes(
+            jnp.take(x, perm, axis=1).reshape((T, n_minibatches, segs) + x.shape[2:]), 0, 1), batch)
+        c0 = jax.tree.map(lambda x: jnp.take(x, perm, axis=0).reshape(
+            (n_minibatches, segs) + x.shape[1:]), carry0)
+    else:
+        perm = jax.random.permutation(k_perm, T * n_local)
+        mbs = jax.tree.map(lambda x: jnp.take(x.reshape((T * n_local,) + x.shape[2:]), perm, axis=0)
+                           .reshape((n_minibatches, mb_local) + x.shape[2:]), batch)
+        c0 = jnp.zeros((n_minibatches,))
+    keys = jax.random.split(k_loss, n_minibatches)
+    if not nets.recurrent:
+        body = lambda cc, xs: _sgd_step(program, normalizer, cc, (xs[0], (), xs[2]), entropy_coef)
+    else:
+        body = lambda cc, xs: _sgd_step(program, normalizer, cc, xs, entropy_coef)
+    c, m = jax.lax.scan(body, c, (mbs, c0, keys))
+    return c, m
+
+
+def _sgd_step(program: _Program, normalizer, carry, mb, entropy_coef):
+    """One minibatch step (a ``lax.scan`` step): the PPO loss's gradient averaged over devices, applied unless
+    the KL early stop has stopped the epochs; ``carry`` = (params, opt_state, stopped)."""
+    p, optimizer = program.p, program.optimizer
+    params, opt_state, stopped = carry
+    batch, carry0, key = mb
+    grad_fn = jax.value_and_grad(loss_lib.ppo_loss, has_aux=True)
+    (_, metrics), grads = grad_fn(params, normalizer, batch, carry0, key, nets=program.nets,
+                                  clip_epsilon=p.clip_epsilon, entropy_coef=entropy_coef,
+                                  vf_coef=p.vf_coef, normalize_advantage=p.normalize_advantage,
+                                  axis_name=AXIS)
+    grads = jax.lax.pmean(grads, AXIS)
+    metrics = jax.lax.pmean(metrics, AXIS)
+    stop = stopped
+    if p.target_kl is not None:
+        stop = jnp.logical_or(stopped, metrics["approx_kl"] > 1.5 * p.target_kl)
+
+    # a select, not lax.cond: a conditional costs a device-to-host copy of its predicate (a stream
+    # synchronisation) per minibatch on a GPU; the update is computed either way, kept unless stopped
+    updates, new_opt = optimizer.update(grads, opt_state, params)
+    keep_old = lambda new, old: jnp.where(stop, old, new)
+    params = jax.tree.map(keep_old, optax.apply_updates(params, updates), params)
+    opt_state = jax.tree.map(keep_old, new_opt, opt_state)
+    metrics["sgd_steps"] = 1.0 - stop.astype(jnp.float32)
+    return (params, opt_state, stop), metrics
+
+
+def _update_metrics(p, m, stopped, lr, ent, progress1, data, stats, adv) -> dict:
+    """An update's metrics (summed or averaged over devices): the SGD steps' losses ``m`` averaged, the
+    schedules' values, the rollout's episodes and per-step statistics."""
+    psum = lambda x: jax.lax.psum(jnp.sum(x), AXIS)
+    count = psum(stats.count)
+    per_ep = lambda s: jnp.where(count > 0, psum(s) / jnp.maximum(count, 1.0), jnp.nan)
+    n_steps = jnp.float32(p.unroll_length * p.num_envs)
+    metrics = {k: jnp.mean(v) for k, v in m.items() if k != "sgd_steps"}
+    metrics.update({
+        "sgd_steps": jnp.sum(m["sgd_steps"]), "kl_stopped": stopped.astype(jnp.float32),
+        "learning_rate": lr, "entropy_coef": ent, "progress": progress1,
+        "episodes": count, "episode/reward": per_ep(stats.reward), "episode/length": per_ep(stats.length),
+        "reward_per_step": psum(data.reward) / n_steps,
+        "done_fraction": psum(1.0 - data.discount) / n_steps,
+        "value_mean": psum(data.value) / n_steps, "advantage_std": jnp.sqrt(psum(adv ** 2) / n_steps),
+    })
+    for k in stats.metrics:
+        metrics[f"episode/{k}"] = per_ep(stats.metrics[k])
+    for k in stats.step_metrics:
+        metrics[f"step/{k}"] = psum(stats.step_metrics[k]) / n_steps
+    if "speed_error_mps" in stats.step_metrics:
+        # |episode-mean speed - episode-mean commanded speed| over the episodes that ended
+        metrics["episode/speed_error_mps"] = per_ep(stats.speed_error)
+    return metrics
 
 
 def initial_state(trainer: Trainer, seed: int | None = None, seeds=None) -> TrainState:
@@ -373,13 +425,6 @@ def non_finite(metrics) -> list[str]:
     return [" and ".join(w for w, ok in (("loss", lo), ("parameters", pa)) if not ok) for lo, pa in zip(loss, params)]
 
 
-def fmt_duration(s: float) -> str:
-    if not math.isfinite(s):
-        return "?"
-    s = int(round(s))
-    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}"
-
-
 # ---------------------------------------------------------------------------------------------- the loop
 def train(cfg, run_dir: str | Path | None, *, resume: bool = False, num_updates: int | None = None,
           devices=None, env=None, log=print, progress_line: bool = True,
@@ -394,8 +439,6 @@ def train(cfg, run_dir: str | Path | None, *, resume: bool = False, num_updates:
     A population's member ``<name>`` / seed k writes ``run_dir/<name>/seed<k>`` (``population.member_dir``);
     the returned state has a leading member axis and the rows are one list per member.
     """
-    from mjx_biped.ppo import runlog
-
     t_start = time.perf_counter()
     if seeds is not None and len(seeds) > 1:
         if isinstance(cfg, (list, tuple)):
