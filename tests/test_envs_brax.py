@@ -100,13 +100,16 @@ def test_brax_ppo_train_runs_on_the_biped(biped):
     from brax.training.agents.ppo import train as brax_ppo
 
     seen = []
-    with envs.brax_ppo_shim():
+    with envs.brax_ppo_shim():   # training metrics only (run_evals=False: no separate evaluator to compile)
         make_policy, params, metrics = brax_ppo.train(
             environment=biped, num_timesteps=2000, episode_length=20, num_envs=4, batch_size=4,
-            num_minibatches=2, unroll_length=10, num_updates_per_batch=1, num_evals=2, num_eval_envs=2, seed=0,
-            progress_fn=lambda step, m: seen.append((step, float(m["eval/episode_reward"]))))
-    assert [s for s, _ in seen][-1] >= 2000
-    assert all(np.isfinite(r) for _, r in seen)
+            num_minibatches=2, unroll_length=10, num_updates_per_batch=1, num_evals=1, run_evals=False,
+            log_training_metrics=True, training_metrics_steps=1000, seed=0,
+            progress_fn=lambda step, m: seen.append((step, {k: float(v) for k, v in m.items()})))
+    assert seen[-1][0] >= 2000
+    episodes = [m for _, m in seen if "episode/sum_reward" in m]
+    assert episodes and all(np.isfinite(list(m.values())).all() for m in episodes)
+    assert all(m["episode/length"] > 0 for m in episodes)
     policy = make_policy(params, deterministic=True)
     s = biped.reset(jax.random.PRNGKey(0))
     action, _ = policy(s.obs, jax.random.PRNGKey(1))
