@@ -2,7 +2,8 @@
 
 The wrapper checks compare against Brax's documented behaviour, not against this project's trainer: VmapWrapper
 batches, EpisodeWrapper truncates at its own length and sums episode metrics, AutoResetWrapper restarts a
-finished episode from its first state, so the step after a restart must equal the episode's first step.
+finished episode from its first state, so the step after a restart must equal the episode's first step, and
+EvalWrapper's "reward" metric and episode sums go through the env's step.
 """
 
 import dataclasses
@@ -54,8 +55,9 @@ def biped():
 
 @pytest.fixture(scope="module")
 def wrapped(biped):
-    """Brax's ``wrap_for_training`` stack (Vmap -> Episode -> AutoReset) around the biped, jitted once."""
-    env = brax_wrappers.wrap(biped, episode_length=EPISODE)
+    """Brax's evaluation stack around the biped, jitted once: ``EvalWrapper`` over ``wrap_for_training``
+    (Vmap -> Episode -> AutoReset), as brax's ``ppo.train`` builds its evaluator's environment."""
+    env = brax_wrappers.EvalWrapper(brax_wrappers.wrap(biped, episode_length=EPISODE))
     return env, jax.jit(env.reset), jax.jit(env.step)
 
 
@@ -74,6 +76,10 @@ def test_vmap_and_episode_wrappers(biped, wrapped):
     np.testing.assert_array_equal(np.asarray(s.done), 1.0)
     np.testing.assert_array_equal(np.asarray(s.info["steps"]), EPISODE)
     np.testing.assert_allclose(np.asarray(s.info["episode_metrics"]["sum_reward"]), np.sum(rewards, axis=0),
+                               rtol=1e-5)
+    # EvalWrapper: the "reward" metric it adds survives the env's step, and its episode sums are the rewards'
+    np.testing.assert_array_equal(np.asarray(s.metrics["reward"]), rewards[-1])
+    np.testing.assert_allclose(np.asarray(s.info["eval_metrics"].episode_metrics["reward"]), np.sum(rewards, axis=0),
                                rtol=1e-5)
 
 
