@@ -75,8 +75,7 @@ def member_fields(name: str) -> tuple[str, ...]:
 def default_config(name: str = "BipedWalk"):
     """The environment's default config (a frozen dataclass; ``dataclasses.replace`` or ``load``'s
     ``config_overrides`` change it)."""
-    e = entry(name)
-    return _resolve(e.config_class)(**e.defaults)
+    return make_config(name)
 
 
 def make_config(name: str, config=None, config_overrides: Optional[dict] = None):

@@ -250,8 +250,8 @@ def _check_schedule(s: Schedule, what: str):
 
 
 def validate(cfg: TrainConfig, num_devices: int = 1) -> None:
-    """Raise ConfigError on any bad value or impossible combination, the environment-config fields that
-    ``env_overrides`` sets included (the environment's config class is imported; nothing is compiled)."""
+    """Raise ConfigError on any bad value or impossible combination, the environment config that
+    ``env_overrides`` builds included (the environment's config class is imported; nothing is compiled)."""
     n, p = cfg.network, cfg.ppo
     try:
         registry.canonical_name(cfg.env)
@@ -323,9 +323,7 @@ def validate(cfg: TrainConfig, num_devices: int = 1) -> None:
                           "keep_checkpoints >= 1")
     if not isinstance(cfg.env_overrides, dict):
         raise ConfigError("env_overrides must be a dict")
-    C = registry.config_class(cfg.env)
-    names = {f.name for f in dataclasses.fields(C)}
-    bad = sorted(set(cfg.env_overrides) - names)
-    if bad:
-        raise ConfigError(f"configuration {cfg.name!r} sets field(s) {bad} that the {cfg.env} environment's "
-                          f"config ({C.__module__}.{C.__name__}) does not have; its fields: {sorted(names)}")
+    try:   # the environment config these overrides build (unknown fields and bad values named)
+        registry.make_config(cfg.env, config_overrides=cfg.env_overrides)
+    except (ValueError, TypeError) as e:
+        raise ConfigError(f"configuration {cfg.name!r}: environment config: {e}") from None
