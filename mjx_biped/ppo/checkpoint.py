@@ -57,12 +57,22 @@ def restore(directory, target, step: int | None = None):
     return state, out["config"], step
 
 
+def _local_target(state_dir: Path):
+    """The checkpoint's arrays as shapes and dtypes placed on this process's first device: a checkpoint keeps
+    the shardings it was written with (e.g. ``cuda:0``), which another machine (a CPU) cannot restore to."""
+    tree = ocp.StandardCheckpointer().metadata(state_dir).item_metadata
+    device = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
+    return jax.tree.map(lambda m: jax.ShapeDtypeStruct(m.shape, m.dtype, sharding=device), tree)
+
+
 def restore_params(directory, step: int | None = None) -> tuple[dict, dict, int]:
-    """For evaluation code: (arrays as a nested dict without a target, config dict, step)."""
+    """For evaluation code: (arrays as a nested dict, on this process's first device, without a target;
+    config dict, step). Checkpoints written on any device (a GPU's) load on any other."""
     with _manager(directory) as mngr:
         step = mngr.latest_step() if step is None else step
         if step is None:
             raise FileNotFoundError(f"no checkpoint in {directory}")
-        out = mngr.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(),
+        target = _local_target(Path(directory).resolve() / str(step) / "state")
+        out = mngr.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(target),
                                                          config=ocp.args.JsonRestore()))
     return out["state"], out["config"], step
