@@ -73,8 +73,9 @@ def parse_args(argv=None):
     for flag, _, _, type_, help_, _ in FIELD_FLAGS:
         ap.add_argument(flag, type=type_, help=help_)
     ap.add_argument("--seeds", type=int, nargs="+", help="train these seeds (of every --config) as a population")
-    ap.add_argument("--env-override", action="append", default=[], metavar="FIELD=VALUE",
-                    help="set an environment-config field (VALUE parsed as JSON, else a string); repeatable")
+    ap.add_argument("--env-override", action="append", default=[], metavar="PATH=VALUE",
+                    help="set an environment-config field by its path, e.g. reward.speed_weight=0.6 or "
+                         "terrain.kind=noisy (VALUE parsed as JSON, else a string); repeatable")
     ap.add_argument("--run-dir", help="default: runs/<config>-<preset>-<UTC time>")
     ap.add_argument("--max-updates", type=int, help="stop after this many updates in all (resume continues)")
     ap.add_argument("--resume", metavar="RUN_DIR", help="continue RUN_DIR from its latest checkpoint")

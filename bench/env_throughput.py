@@ -53,8 +53,9 @@ def bench(num_envs: int, steps: int, terrain: str, torso_actuation: str,
           policy=None) -> tuple[float, float]:
     """(env, raw) control steps per second; raw is NaN with ``raw=False``. ``policy``: an
     ``mjx_biped.eval.policy.Policy`` choosing the environment's actions (the raw rollout keeps the noise)."""
-    env = BipedEnv(terrain=terrain, torso_actuation=torso_actuation, noisy_contact=noisy_contact,
-                   solver_loop=solver_loop, cholesky=cholesky, linesearch=linesearch)
+    env = BipedEnv(torso_actuation=torso_actuation,
+                   terrain={"kind": terrain, "noisy_contact": noisy_contact},
+                   solver={"loop": solver_loop, "cholesky": cholesky, "linesearch": linesearch})
     state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), num_envs))
     actions = 0.1 * jax.random.normal(jax.random.PRNGKey(1), (steps, num_envs, env.action_size))
 
@@ -101,13 +102,13 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=20, help="control steps (10 ms each) per timed rollout")
     p.add_argument("--terrain", nargs="+", default=["plane"], choices=["plane", "noisy"])
     p.add_argument("--noisy-contact", nargs="+", default=["planes"], choices=["planes", "hfield"],
-                   help="contact models of the noisy terrain to time (EnvConfig.noisy_contact)")
+                   help="contact models of the noisy terrain to time (EnvConfig.terrain.noisy_contact)")
     p.add_argument("--solver-loop", nargs="+", default=["while"], choices=mjx_solver.LOOPS,
-                   help="MJX solver loops to time (EnvConfig.solver_loop, mjx_biped.mjx_solver)")
+                   help="MJX solver loops to time (EnvConfig.solver.loop, mjx_biped.mjx_solver)")
     p.add_argument("--cholesky", nargs="+", default=["xla"], choices=mjx_solver.CHOLESKY,
-                   help="Cholesky solves to time (EnvConfig.cholesky, mjx_biped.mjx_solver)")
+                   help="Cholesky solves to time (EnvConfig.solver.cholesky, mjx_biped.mjx_solver)")
     p.add_argument("--linesearch", nargs="+", default=["scan"], choices=mjx_solver.LINESEARCH,
-                   help="line-search loops to time (EnvConfig.linesearch, mjx_biped.mjx_solver)")
+                   help="line-search loops to time (EnvConfig.solver.linesearch, mjx_biped.mjx_solver)")
     p.add_argument("--torso-actuation", default="world", choices=["world", "none"])
     p.add_argument("--no-raw", action="store_true", help="time the environment only (half the compilations)")
     p.add_argument("--trace", metavar="DIR", help="also record a profiler trace of one rollout per row")

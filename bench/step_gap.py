@@ -62,7 +62,7 @@ def main() -> None:
 
     keys = jax.random.split(jax.random.PRNGKey(0), B)
     rand = jax.jit(jax.vmap(env.reset))(keys)
-    rp = noisy.reset_params(env.config.command_knots)
+    rp = noisy.reset_params(env.config.command.knots)
     idx = np.arange(B) % noisy.size
     ro = rollout_lib.Rollout(env, pol)
     demo = ro._reset(keys, *(jnp.asarray(rp[k][idx]) for k in rollout_lib.RESET_KEYS))

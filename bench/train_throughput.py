@@ -3,7 +3,7 @@
     python bench/train_throughput.py                                   # GPU: config1, preset gpu-paper (15 M steps)
     python bench/train_throughput.py --preset gpu --total-steps 3000000                 # another recipe, shorter
     python bench/train_throughput.py --env toy --preset cpu-smoke --num-envs 256        # CPU, quick
-    python bench/train_throughput.py --env-override cholesky=unrolled --env-override linesearch=while
+    python bench/train_throughput.py --env-override solver.cholesky=unrolled --env-override solver.linesearch=while
     python bench/train_throughput.py --population 6                    # + 6 seeds as one program, side by side
     python bench/train_throughput.py --population 6 --population-configs config1 decay025 decay05 norsi ppo_baseline
 
@@ -87,8 +87,8 @@ def main(argv=None):
     ap.add_argument("--minibatch-size", type=int)
     ap.add_argument("--epochs", type=int)
     ap.add_argument("--total-steps", type=int)
-    ap.add_argument("--env-override", action="append", default=[], metavar="FIELD=VALUE",
-                    help="an environment-config field, as train.py's (e.g. cholesky=unrolled); repeatable")
+    ap.add_argument("--env-override", action="append", default=[], metavar="PATH=VALUE",
+                    help="an environment-config field, as train.py's (e.g. solver.cholesky=unrolled); repeatable")
     ap.add_argument("--env-seconds", type=float, default=10.0, help="how long to time env-only stepping")
     ap.add_argument("--population", type=int, default=0, metavar="N",
                     help="also train N seeds as one population and print it beside the single run")

@@ -1,6 +1,6 @@
 """Three optional replacements inside MJX (``mujoco.mjx._src``), all off by default.
 
-``EnvConfig.solver_loop`` — the constraint solver's iteration loop (``solver.solve``):
+``EnvConfig.solver.loop`` — the constraint solver's iteration loop (``solver.solve``):
   "while" (MJX's): a ``jax.lax.while_loop`` of at most ``opt.iterations`` (8 in ``assets/biped.xml``) Newton
   iterations that stops once the cost stops improving. Under ``vmap`` it runs until the last environment has
   converged, and on a GPU XLA reads its predicate back to the host before every iteration.
@@ -9,7 +9,7 @@
   the same result, with no predicate read back (XLA knows the trip count); it costs the iterations a converged
   batch would have skipped.
 
-``EnvConfig.linesearch`` — the loop of the solver's line search (``solver._linesearch``, at most
+``EnvConfig.solver.linesearch`` — the loop of the solver's line search (``solver._linesearch``, at most
 ``opt.ls_iterations`` = 8 bracket updates per solver iteration, each evaluating three points):
   "scan" (MJX's ``_while_loop_scan``): a ``lax.scan`` of exactly ``ls_iterations`` steps, each a ``lax.cond``
   that skips the update once the search has converged. Under ``vmap`` the ``cond`` becomes a select of both
@@ -19,7 +19,7 @@
   largest number of steps any environment needs, at the price of one predicate read-back per step on a GPU
   (slower than "scan" where measured: docs/performance.md). Bit-identical trajectories on a CPU.
 
-``EnvConfig.cholesky`` — MJX's dense Cholesky factorisations and solves: the mass matrix (``smooth.factor_m``,
+``EnvConfig.solver.cholesky`` — MJX's dense Cholesky factorisations and solves: the mass matrix (``smooth.factor_m``,
 ``smooth.solve_m``: once per physics step) and the Newton step's ``H x = g`` (``solver._update_gradient``,
 H = M + J' D J: once per solver iteration):
   "xla" (MJX's): ``jax.scipy.linalg.cho_factor`` / ``cho_solve``; on a GPU a batched cuSOLVER ``potrf`` and two
@@ -50,9 +50,9 @@ from mjx_biped import _quiet_warp  # noqa: F401  (before mujoco.mjx: silences Wa
 from mujoco.mjx._src import smooth as _smooth
 from mujoco.mjx._src import solver as _solver
 
-LOOPS = ("while", "fixed")          # EnvConfig.solver_loop
-LINESEARCH = ("scan", "while")      # EnvConfig.linesearch
-CHOLESKY = ("xla", "unrolled")      # EnvConfig.cholesky
+LOOPS = ("while", "fixed")          # EnvConfig.solver.loop
+LINESEARCH = ("scan", "while")      # EnvConfig.solver.linesearch
+CHOLESKY = ("xla", "unrolled")      # EnvConfig.solver.cholesky
 _local = threading.local()
 
 

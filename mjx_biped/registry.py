@@ -10,16 +10,16 @@ configs name them by their short names (``TrainConfig.env``): ``biped`` and ``to
 
 from __future__ import annotations
 
-import dataclasses
 import importlib
 from typing import Any, Callable, NamedTuple, Optional
 
+from mjx_biped import config_tree
 
 
 class Entry(NamedTuple):
     """How to build one environment: ``config_class`` and ``env_class`` as ``"module:attribute"`` (imported
-    when first used, so that listing names imports no physics), ``defaults`` the config fields this name sets
-    on top of the config class's own defaults, ``member_fields`` the config fields that may differ between the
+    when first used, so that listing names imports no physics), ``defaults`` the config paths this name sets
+    on top of the config class's own defaults, ``member_fields`` the config paths that may differ between the
     members of one training program (``mjx_biped.ppo.population``), ``episode_steps`` the config's episode
     length in control steps."""
     config_class: str
@@ -73,28 +73,40 @@ def member_fields(name: str) -> tuple[str, ...]:
 
 
 def default_config(name: str = "BipedWalk"):
-    """The environment's default config (a frozen dataclass; ``dataclasses.replace`` or ``load``'s
-    ``config_overrides`` change it)."""
+    """The environment's default config (a frozen dataclass; ``load``'s ``config_overrides`` or
+    ``make_config`` change it)."""
     return make_config(name)
 
 
 def make_config(name: str, config=None, config_overrides: Optional[dict] = None):
-    """The config of environment ``name``: without ``config``, built from the name's defaults and
-    ``config_overrides`` together (so that fields derived from others, such as the reward preset's values or
-    the terrain's default ramps, follow the overrides); with ``config``, that config with ``config_overrides``
-    replaced (``dataclasses.replace``: its derived fields stay). A field the config does not have raises a
-    ValueError naming it and the fields there are."""
+    """The config of environment ``name``. ``config_overrides``: ``{path: value}`` as ``mjx_biped.config_tree``
+    reads it (``"reward.speed_weight"``, a group's dict, or a name of the config's older flat layout). Without
+    ``config``, built from the name's defaults and the overrides together (so that fields derived from others,
+    such as the reward preset's values or the terrain's default ramps, follow the overrides); with ``config``,
+    that config with the overrides replaced (its derived fields stay). A field the config does not have raises
+    a ValueError naming it and the fields there are."""
     e = entry(name)
     cls = _resolve(e.config_class) if config is None else type(config)
-    overrides = dict(config_overrides or {})
-    fields = {f.name for f in dataclasses.fields(cls)}
-    bad = sorted(set(overrides) - fields)
-    if bad:
-        raise ValueError(f"config_overrides sets {bad}, which {cls.__name__} ({canonical_name(name)}) does "
-                         f"not have; its fields: {sorted(fields)}")
+    try:
+        overrides = config_tree.canonical(cls, config_overrides)
+    except ValueError as err:
+        raise ValueError(f"config_overrides of {canonical_name(name)}: {err}") from None
     if config is None:
-        return cls(**{**e.defaults, **overrides})
-    return dataclasses.replace(config, **overrides) if overrides else config
+        return config_tree.build(cls, {**config_tree.canonical(cls, e.defaults), **overrides})
+    return config_tree.replace(config, overrides)
+
+
+def canonical_overrides(name: str, overrides: Optional[dict]) -> dict:
+    """``overrides`` of environment ``name`` with every key a path of its config (``config_tree.canonical``);
+    a key the config does not have is kept as it is (``make_config`` names it)."""
+    cls = config_class(name)
+    out = {}
+    for key, value in (overrides or {}).items():
+        try:
+            out.update(config_tree.canonical(cls, {key: value}))
+        except ValueError:
+            out[key] = value
+    return out
 
 
 def load(name: str = "BipedWalk", config=None, config_overrides: Optional[dict] = None, **env_kwargs):
@@ -114,7 +126,7 @@ register("BipedWalk", Entry("mjx_biped.env.config:EnvConfig", "mjx_biped.env.bip
                             "mjx_biped.env.config:MEMBER_DATA_FIELDS", lambda c: c.episode_steps),
          short_name="biped")
 register("BipedWalkNoisy", Entry("mjx_biped.env.config:EnvConfig", "mjx_biped.env.biped:BipedEnv",
-                                 {"terrain": "noisy"}, "mjx_biped.env.config:MEMBER_DATA_FIELDS",
+                                 {"terrain.kind": "noisy"}, "mjx_biped.env.config:MEMBER_DATA_FIELDS",
                                  lambda c: c.episode_steps))
 register("ToyCartPendulum", Entry("mjx_biped.ppo.toy_env:ToyEnvConfig", "mjx_biped.ppo.toy_env:ToyEnv", {},
                                   "mjx_biped.ppo.toy_env:MEMBER_DATA_FIELDS", lambda c: c.episode_length),

@@ -16,7 +16,7 @@ horizontal position x. The robot spawns at x = 0 where every terrain has height 
   height on the flat start ``x <= FLAT_UNTIL_M`` around the spawn point. Realisation ``NP0`` uses seed 0,
   ``NP1`` seed 1 (each resolution its own stream from that seed); the amplitude (noise level, m) scales the
   whole profile, so heights are exactly linear in it.
-  Two contact models for the noisy plane (``EnvConfig.noisy_contact``):
+  Two contact models for the noisy plane (``EnvConfig.terrain.noisy_contact``):
   - ``"planes"`` (default): the ground is the profile's polyline (the same surface as the height field).
     Every foot sphere gets a plane of its own, and before each physics step that plane is put tangent to the
     polyline at the point nearest the sphere's centre (``nearest_ground_point``): one sphere-plane contact per

@@ -38,7 +38,7 @@ CASES = {  # name -> (ramp_deg, noisy plane or None)
 
 def rollouts(torso_actuation: str, terrain: str, names, steps: int, speed_mps: float):
     kw = dict(ramp_range_deg=(0.0, 0.0)) if terrain == "noisy" else {}
-    env = BipedEnv(torso_actuation=torso_actuation, terrain=terrain, **kw)
+    env = BipedEnv(torso_actuation=torso_actuation, terrain={"kind": terrain, **kw})
     actuated = np.array(model_lib.actuated_joints(torso_actuation))
     reference_pd = ReferencePD(env)
     n = 2 * len(names)                       # each case with the PD, then with random actions
@@ -92,7 +92,7 @@ def main(argv=None):
     lines = ["# Environment sanity rollouts", "", f"`python scripts/env_rollouts.py --steps {args.steps} "
              f"--speed {args.speed}`; commanded speed {args.speed} m/s, RSI start, "
              "noisy planes at resolution 0.5 m and amplitude 5 cm, ground contact "
-             f"`{EnvConfig().noisy_contact}`. Case i of each terrain pair starts from the same "
+             f"`{EnvConfig().terrain.noisy_contact}`. Case i of each terrain pair starts from the same "
              f"RSI state (flat and NP0, ramp10 and NP1); the profile is flat for x <= {terrain_lib.FLAT_UNTIL_M} m, "
              "so a noisy rollout that never passes it meets the flat floor.", "",
              "| torso actuation | controller | terrain | time up (s) | x at fall or end (m) | video |",

@@ -14,7 +14,7 @@ from mjx_biped import model as M
 from mjx_biped import terrain as T
 from mjx_biped.env import BipedEnv, EnvConfig, OBS_LAYOUT, OBS_SIZE, OBS_SLICES
 from mjx_biped.env import rewards as R
-from mjx_biped.env.config import with_member_values
+from mjx_biped import config_tree
 from mjx_biped.gait import reference
 
 
@@ -29,25 +29,47 @@ def plane():
 
 
 # ---------------------------------------------------------------- config
-@pytest.mark.parametrize("kwargs, match", [
+@pytest.mark.parametrize("overrides, match", [
     (dict(max_torque_nm=(500, -500, 300, 150, 500, 300, 150)), "max_torque_nm"),
     (dict(max_torque_nm=(500, 500, 300)), r"max_torque_nm.*7 values"),
-    (dict(ramp_range_deg=(-20.0, 5.0)), r"ramp_range_deg.*\[-15.0, 15.0\]"),
-    (dict(ramp_range_deg=(5.0, -5.0)), "low <= high"),
+    ({"terrain.ramp_range_deg": (-20.0, 5.0)}, r"terrain.ramp_range_deg.*\[-15.0, 15.0\]"),
+    ({"terrain.ramp_range_deg": (5.0, -5.0)}, "low <= high"),
     (dict(reward_preset="mine"), "reward_preset='mine'"),
     (dict(torso_actuation="hips"), "torso_actuation='hips'"),
-    (dict(terrain="moon"), "terrain='moon'"),
-    (dict(terrain="noisy", ramp_range_deg=(-5.0, 5.0)), r"ramp_range_deg.*terrain='noisy'"),
+    ({"terrain.kind": "moon"}, "terrain.kind='moon'"),
+    ({"terrain": {"kind": "noisy", "ramp_range_deg": (-5.0, 5.0)}}, r"ramp_range_deg.*terrain kind 'noisy'"),
     (dict(ctrl_dt_s=0.0105), "integer multiple"),
-    (dict(imitation_decay_alpha=1.0), "imitation_decay_alpha"),
-    (dict(imitation_vel_weights=(0.1, 0.1)), "imitation_vel_weights"),
-    (dict(speed_range_mps=(-1.0, 2.0)), "speed_range_mps"),
-    (dict(noisy_resolution_m=0.3), "noisy_resolution_m"),
-    (dict(torque_reduction="max"), "torque_reduction"),
+    ({"reward.imitation_decay_alpha": 1.0}, "reward.imitation_decay_alpha"),
+    ({"reward.imitation_vel_weights": (0.1, 0.1)}, "reward.imitation_vel_weights"),
+    ({"command.speed_range_mps": (-1.0, 2.0)}, "command.speed_range_mps"),
+    ({"terrain.noisy_resolution_m": 0.3}, "terrain.noisy_resolution_m"),
+    ({"reward.torque_reduction": "max"}, "reward.torque_reduction"),
+    ({"reward.speed_wieght": 1.0}, r"no field 'reward.speed_wieght'.*'reward.speed_weight'"),
+    ({"terrain": "noisy", "solver_loop": "scan"}, "solver.loop='scan'"),   # the flat layout's names, checked
 ])
-def test_bad_config_raises(kwargs, match):
+def test_bad_config_raises(overrides, match):
     with pytest.raises(ValueError, match=match):
-        EnvConfig(**kwargs)
+        EnvConfig.build(overrides)
+
+
+def test_paths_flat_names_and_group_dicts_build_the_same_config():
+    """A config is built from paths, group dicts or the flat layout's names (older training configs) alike;
+    ``replace`` keeps derived fields; a group passed as something else than its dataclass is refused."""
+    by_path = EnvConfig.build({"terrain.kind": "noisy", "reset.rsi": False, "command.knots": 3,
+                               "reward.speed_weight": 0.3, "solver.loop": "fixed"})
+    by_group = EnvConfig.build({"terrain": {"kind": "noisy"}, "reset": {"rsi": False}, "command": {"knots": 3},
+                                "reward": {"speed_weight": 0.3}, "solver": {"loop": "fixed"}})
+    flat = EnvConfig.build({"terrain": "noisy", "rsi": False, "command_knots": 3, "speed_weight": 0.3,
+                            "solver_loop": "fixed"})
+    assert by_path == by_group == flat
+    assert by_path.terrain.ramp_range_deg == (0.0, 0.0) and by_path.reward.speed_exp_scale == 3.0
+    assert config_tree.flatten(by_path)["terrain.kind"] == "noisy"
+    assert set(config_tree.flatten(by_path)) == set(config_tree.paths(EnvConfig))
+    authors = EnvConfig().replace({"reward_preset": "authors"})
+    assert authors.reward.speed_exp_scale == 3.0     # filled by the paper preset at construction, kept
+    assert EnvConfig.build({"reward_preset": "authors"}).reward.speed_exp_scale == 2.0
+    with pytest.raises(ValueError, match="EnvConfig.reward=.*expected a RewardConfig"):
+        EnvConfig(reward={"speed_weight": 1.0})
 
 
 def test_episode_param_checks(plane):
@@ -63,12 +85,14 @@ def test_episode_param_checks(plane):
 
 def test_presets_resolve_and_explicit_values_win():
     p, a = EnvConfig(), EnvConfig(reward_preset="authors")
-    assert p.imitation_vel_weights == (0.15, 0.15, 0.05) and a.imitation_vel_weights == (0.15, 0.15, 0.1)
-    assert (p.speed_exp_scale, a.speed_exp_scale) == (3.0, 2.0)
-    assert (p.torque_reduction, a.torque_reduction) == ("sum", "mean")
-    assert p.terminate_height_range_m == (0.75, 1.25) and a.terminate_height_range_m == (0.8, 1.45)
-    assert (p.speed_range_mps, a.speed_range_mps) == ((0.0, 2.0), (0.2, 2.2))
-    assert EnvConfig(reward_preset="authors", speed_exp_scale=3.0).speed_exp_scale == 3.0
+    pr, ar = p.reward, a.reward
+    assert pr.imitation_vel_weights == (0.15, 0.15, 0.05) and ar.imitation_vel_weights == (0.15, 0.15, 0.1)
+    assert (pr.speed_exp_scale, ar.speed_exp_scale) == (3.0, 2.0)
+    assert (pr.torque_reduction, ar.torque_reduction) == ("sum", "mean")
+    assert pr.terminate_height_range_m == (0.75, 1.25) and ar.terminate_height_range_m == (0.8, 1.45)
+    assert (p.command.speed_range_mps, a.command.speed_range_mps) == ((0.0, 2.0), (0.2, 2.2))
+    assert (p.reset.rsi_window_s, a.reset.rsi_window_s) == (0.0, 0.5)
+    assert EnvConfig.build({"reward_preset": "authors", "reward.speed_exp_scale": 3.0}).reward.speed_exp_scale == 3.0
     assert p.n_substeps == 10 and p.episode_steps == 300
 
 
@@ -112,8 +136,9 @@ def test_reset_observation_content(plane):
 
 
 # ---------------------------------------------------------------- reward terms (hand computations)
-CFG = EnvConfig()
-CFG_A = EnvConfig(reward_preset="authors")
+ENV_CFG = EnvConfig()
+CFG = ENV_CFG.reward                                 # the reward terms read the reward group
+CFG_A = EnvConfig(reward_preset="authors").reward
 
 
 def test_imitation_terms_by_hand():
@@ -176,7 +201,7 @@ def test_speed_torque_and_total_by_hand():
     terms = {k: jnp.float32(0.1 * (i + 1)) for i, k in enumerate(R.TERMS)}
     r_im = sum(0.1 * (i + 1) for i in range(6))
     r_gait = 0.7 + 0.8 + 0.9 - 1.0
-    cfg = dataclasses.replace(CFG, imitation_decay_alpha=0.5)
+    cfg = dataclasses.replace(CFG, imitation_decay_alpha=0.5)   # a RewardConfig's own field
     for p in (0.0, 0.4, 1.0):
         want = (1 - 0.5 * p) * r_im + (1 + 0.5 * p) * r_gait
         assert float(R.total(terms, jnp.float32(p), jnp.bool_(False), cfg)) == pytest.approx(want, rel=1e-5)
@@ -281,7 +306,7 @@ def test_terminations_and_truncation(plane):
     np.testing.assert_allclose(s1.metrics["reward/alive"][:4], -100.0)
     assert np.all(np.asarray(s1.metrics["terminated"][4:]) == 0) and np.all(np.asarray(s1.info["truncation"]) == 0)
     # truncation at the episode length: info["truncation"] and done, not "terminated"
-    s2 = s1.replace(info={**s1.info, "step": jnp.full((N,), CFG.episode_steps - 1, jnp.int32)})
+    s2 = s1.replace(info={**s1.info, "step": jnp.full((N,), ENV_CFG.episode_steps - 1, jnp.int32)})
     s3 = step(s2, jnp.zeros((N, 7)))
     np.testing.assert_array_equal(np.asarray(s3.done), 1.0)
     alive = np.asarray(s3.metrics["terminated"]) == 0
@@ -326,14 +351,14 @@ def test_member_values_as_arrays_give_what_the_members_own_configs_give(plane):
     arrays. Each member's reset (RSI switch and window, reference switch) and reward (decay alpha, imitation
     switch, speed weight) equal those of an environment built with that member's own config."""
     env, reset, _ = plane
-    members = [dict(rsi=True, reference_in_observation=True, rsi_window_s=0.0),     # the fixture's env
-               dict(rsi=False, reference_in_observation=False, rsi_window_s=0.0),
-               dict(rsi=True, reference_in_observation=True, rsi_window_s=0.3)]
+    members = [{"reset.rsi": True, "reference_in_observation": True, "reset.rsi_window_s": 0.0},  # the fixture's
+               {"reset.rsi": False, "reference_in_observation": False, "reset.rsi_window_s": 0.0},
+               {"reset.rsi": True, "reference_in_observation": True, "reset.rsi_window_s": 0.3}]
     values = {k: jnp.asarray([m[k] for m in members]) for k in members[0]}
     keys = jax.random.split(jax.random.PRNGKey(4), N)
     speeds, ramps = jnp.full((N,), 1.2), jnp.zeros(N)
     got = jax.jit(jax.vmap(lambda v: jax.vmap(env.with_member_values(v).reset)(keys, speeds, ramps)))(values)
-    wants = [reset(keys, speeds, ramps), jax.jit(jax.vmap(BipedEnv(generator=GEN, **members[1]).reset))(
+    wants = [reset(keys, speeds, ramps), jax.jit(jax.vmap(BipedEnv(EnvConfig.build(members[1]), generator=GEN).reset))(
         keys, speeds, ramps)]
     for i, want in enumerate(wants):
         np.testing.assert_allclose(got.obs[i], want.obs, atol=1e-6)
@@ -349,7 +374,7 @@ def test_member_values_as_arrays_give_what_the_members_own_configs_give(plane):
                                                                     "speed_weight")}
     def reward(cfg):
         return R.total(terms, jnp.float32(0.4), jnp.bool_(False), cfg), R.speed(1.0, 1.4, cfg)
-    got_r = jax.vmap(lambda v: reward(with_member_values(CFG, v)))(vals)
+    got_r = jax.vmap(lambda v: reward(config_tree.with_values(CFG, v)))(vals)
     for i, c in enumerate(cfgs):
         np.testing.assert_allclose([got_r[0][i], got_r[1][i]], reward(c), rtol=1e-6)
     with pytest.raises(ValueError, match="torso_actuation.*not member data"):
@@ -376,7 +401,7 @@ def test_256_envs_20_steps_no_nan_torso_none():
 @pytest.mark.parametrize("contact", T.NOISY_CONTACTS)
 def test_noisy_terrain_per_env_height_fields(contact):
     env = BipedEnv(generator=GEN, terrain="noisy", noisy_contact=contact)
-    assert env.config.ramp_range_deg == (0.0, 0.0)
+    assert env.config.terrain.ramp_range_deg == (0.0, 0.0)
     n = 4
     ids = jnp.array([T.terrain_id("NP0", 2.0), T.terrain_id("NP0", 2.0), T.terrain_id("NP1", 1.0), 0])
     amps = jnp.array([0.0, 0.05, 0.1, 0.2])

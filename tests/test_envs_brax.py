@@ -27,10 +27,12 @@ EPISODE = 3   # control steps: short, so that the AutoResetWrapper restarts with
 def test_registry_defaults_and_overrides():
     assert set(envs.names()) >= {"BipedWalk", "BipedWalkNoisy", "ToyCartPendulum"}
     assert envs.default_config("BipedWalk") == EnvConfig()
-    assert envs.default_config("BipedWalkNoisy").terrain == "noisy"
+    assert envs.default_config("BipedWalkNoisy").terrain.kind == "noisy"
     assert envs.canonical_name("biped") == "BipedWalk" and envs.canonical_name("toy") == "ToyCartPendulum"
-    cfg = envs.make_config("BipedWalk", config_overrides={"speed_weight": 0.3})
-    assert cfg.speed_weight == 0.3 and dataclasses.replace(cfg, speed_weight=0.6) == EnvConfig()
+    cfg = envs.make_config("BipedWalk", config_overrides={"reward.speed_weight": 0.3})
+    assert cfg.reward.speed_weight == 0.3 and cfg.replace({"reward.speed_weight": 0.6}) == EnvConfig()
+    assert envs.make_config("BipedWalk", config_overrides={"speed_weight": 0.3}) == cfg     # the flat layout's name
+    assert envs.make_config("BipedWalk", cfg, {"terrain": {"noisy_contact": "hfield"}}).terrain.noisy_contact == "hfield"
     with pytest.raises(ValueError, match="no_such_field"):
         envs.make_config("BipedWalk", config_overrides={"no_such_field": 1})
     with pytest.raises(ValueError, match="unknown environment 'Walker'.*BipedWalk"):

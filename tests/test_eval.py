@@ -442,13 +442,12 @@ def test_many_policies_in_one_batch_give_each_its_own_results(evaluated):
     ev = evaluated["ev"]
     pols = [evaluated["pol"], P.untrained("config1", seed=5), P.untrained("noref", seed=1)]
     assert suite.batch_groups(pols + [P.untrained("config2", seed=0)]) == [[0, 1, 2], [3]]
-    env = next(e for k, e in ev._envs.items() if "\"terrain\": \"plane\"" in k)
-    ro_one = next(v for k, v in ev._rollouts.items() if "\"terrain\": \"plane\"" in k[0])   # compiled, batch 2
-    ecfgs = [dataclasses.replace(env.config, **{k: v for k, v in p.env_overrides.items()
-                                                if k in ("imitation_reward", "reference_in_observation")})
-             for p in pols]
+    env = next(e for k, e in ev._envs.items() if "\"kind\": \"plane\"" in k)
+    ro_one = next(v for k, v in ev._rollouts.items() if "\"kind\": \"plane\"" in k[0])   # compiled, batch 2
+    switches = ("reward.imitation_reward", "reference_in_observation")
+    ecfgs = [env.config.replace({k: v for k, v in p.env_overrides.items() if k in switches}) for p in pols]
     varying = suite.varying_fields(ecfgs)
-    assert varying == ("imitation_reward", "reference_in_observation")
+    assert varying == switches
     values = suite.member_values(ecfgs, varying)
     (d,) = [x for x in ev.demos if x.name == "velocity"]
     many = ro_lib.Rollout(env, pols[0], ev.config.segment_steps, varying=varying).run_many(
@@ -486,7 +485,7 @@ def test_an_lstm_policy_keeps_its_hidden_state_across_segments(evaluated):
     d = dataclasses.replace(d, duration_s=0.12, warmup_s=0.0)            # 12 control steps
     a = ro_lib.Rollout(env, pol, segment_steps=4).run(d, pol, batch=4)
     # the same trials by hand: trial i starts from fold_in(PRNGKey(0), i) with its grid cell's command
-    cells = d.reset_params(env.config.command_knots)
+    cells = d.reset_params(env.config.command.knots)
     keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(0), i))(jnp.arange(d.size))
     state = jax.vmap(lambda k, s, r, t, m: env.reset(k, speed_profile_mps=s, ramp_rad=r, terrain_id=t,
                                                      terrain_amplitude_m=m))(

@@ -133,8 +133,10 @@ def test_bad_input_is_named():
 
 @pytest.mark.parametrize("overrides, applies", [
     ({}, True),                                                    # config1, config2, config3
-    ({"rsi": False}, True),                                        # norsi
+    ({"rsi": False}, True),                                        # norsi (the flat layout's name)
+    ({"reset.rsi": False}, True),                                  # norsi
     ({"imitation_decay_alpha": 0.25}, False),
+    ({"reward": {"imitation_decay_alpha": 0.5}}, False),
     ({"imitation_reward": False}, False),                          # PPO baseline
     ({"imitation_reward": False, "reference_in_observation": False}, False),   # noref
 ])

@@ -157,12 +157,12 @@ def test_bad_values_are_named():
     with pytest.raises(ValueError, match="cholesky='lu'"):
         with mjx_solver.patched("while", "lu"):
             pass
-    with pytest.raises(ValueError, match="solver_loop"):
-        EnvConfig(solver_loop="scan")
-    with pytest.raises(ValueError, match="cholesky"):
-        EnvConfig(cholesky="lu")
+    with pytest.raises(ValueError, match="solver.loop"):
+        EnvConfig.build({"solver.loop": "scan"})
+    with pytest.raises(ValueError, match="solver.cholesky"):
+        EnvConfig.build({"solver.cholesky": "lu"})
     with pytest.raises(ValueError, match="linesearch='bisect'"):
         with mjx_solver.patched("while", "xla", 8, "bisect"):
             pass
     with pytest.raises(ValueError, match="linesearch"):
-        EnvConfig(linesearch="fixed")
+        EnvConfig.build({"solver.linesearch": "fixed"})

@@ -113,7 +113,7 @@ def test_other_differences_are_separate_programs():
     world, none = make_config("config1"), make_config("config1", env_overrides={"torso_actuation": "none"})
     assert len(population.groups([world, dataclasses.replace(make_config("decay025"), seed=1), none])) == 2
     assert population.varying_fields([world, make_config("decay025"), make_config("norsi")]) == (
-        "imitation_decay_alpha", "rsi")
+        "reward.imitation_decay_alpha", "reset.rsi")
 
 
 def test_a_member_with_non_finite_values_stops_alone(pop):

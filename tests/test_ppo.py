@@ -22,6 +22,7 @@ from brax.training import types as brax_types
 from brax.training.acme import running_statistics, specs
 from brax.training.agents.ppo import losses as brax_losses
 
+from mjx_biped import config_tree
 from mjx_biped.ppo import configs, losses, networks, rollout, schedules, trainer
 from mjx_biped.ppo.configs import ConfigError, Schedule, make_config
 from mjx_biped.ppo.toy_env import ToyEnv, ToyEnvConfig
@@ -82,8 +83,10 @@ def test_presets_and_ablations_resolve():
         assert cfg.network == net and cfg.env_overrides == over
     assert configs.CONFIGS["config1"][0].policy_hidden == (256, 256)
     assert configs.CONFIGS["config2"][0].lstm_size == 64 and configs.CONFIGS["config3"][0].lstm_size == 256
-    assert configs.CONFIGS["decay025"][1] == {"imitation_decay_alpha": 0.25}
-    assert configs.CONFIGS["decay05"][1] == {"imitation_decay_alpha": 0.5}
+    assert configs.CONFIGS["decay025"][1] == {"reward.imitation_decay_alpha": 0.25}
+    assert configs.CONFIGS["decay05"][1] == {"reward.imitation_decay_alpha": 0.5}
+    # the toy environment takes the same configurations, stored as its own (flat) fields
+    assert make_config("decay025", env="toy").env_overrides == {"imitation_decay_alpha": 0.25}
     gpu = make_config("config1", preset="gpu").ppo
     assert gpu.total_env_steps == 15_000_000 and gpu.num_updates * gpu.samples_per_update >= 15_000_000
     paper = make_config("config1", preset="gpu-paper").ppo
@@ -560,4 +563,5 @@ def test_every_preset_sets_real_biped_env_fields(name):
     from mjx_biped.env.config import EnvConfig
     cfg = make_config(name)
     configs.validate(cfg)
-    EnvConfig(**cfg.env_overrides)
+    EnvConfig.build(cfg.env_overrides)
+    assert all(k in config_tree.paths(EnvConfig) for k in cfg.env_overrides)   # stored as paths

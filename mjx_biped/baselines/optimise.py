@@ -96,7 +96,9 @@ def make_env(cfg: OptimiseConfig):
     """The training-terrain environment of the search: plane (ramps set per trial), no torso actuator,
     trials from phase 0 (no RSI), long enough for the horizon and the validation."""
     from mjx_biped.env.biped import BipedEnv
-    return BipedEnv(torso_actuation="none", rsi=False, terrain="plane", episode_length_s=cfg.horizon_s)
+    from mjx_biped.env.config import EnvConfig
+    return BipedEnv(EnvConfig.build({"torso_actuation": "none", "reset.rsi": False, "terrain.kind": "plane",
+                                     "episode_length_s": cfg.horizon_s}))
 
 
 class Objective:

@@ -330,7 +330,7 @@ def control(table_arrays: dict, fsm: Fsm, f: Features, dt_s: float, first) -> tu
 
 
 # ---------------------------------------------------------------------- as a policy of the evaluation suite
-ENV_OVERRIDES = {"torso_actuation": "none", "rsi": False, "imitation_reward": False}
+ENV_OVERRIDES = {"torso_actuation": "none", "reset.rsi": False, "reward.imitation_reward": False}
 """SIMBICON's environment: no torso actuator, trials from phase 0 (right foot strike) at rest, and it is not
 trained to imitate the reference (the evaluation reports its imitation error; the criterion does not apply)."""
 
@@ -422,7 +422,7 @@ def run_mujoco(table: SimbiconTable, qpos0, qvel0, steps: int, speed_mps: float,
     ``tau_nm [steps, 6]`` (last substep of each control step)."""
     from mjx_biped.env.config import EnvConfig
     from mjx_biped.parity.mujoco_twin import MujocoBiped
-    env_cfg = EnvConfig(**ENV_OVERRIDES)
+    env_cfg = EnvConfig.build(ENV_OVERRIDES)
     ctrl_dt_s, filter_gain = env_cfg.ctrl_dt_s, env_cfg.torque_filter_gain
     sim = MujocoBiped("none", ramp_rad=ramp_rad)
     m, d = sim.mj_model, sim.data

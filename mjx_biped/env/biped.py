@@ -33,7 +33,6 @@ here; the trainer resets, or Brax's ``AutoResetWrapper``: see ``_restart_info``)
 
 from __future__ import annotations
 
-import dataclasses
 from typing import NamedTuple, Optional
 
 import jax
@@ -69,17 +68,20 @@ class BipedEnv(Env):
     """Planar biped walking at a commanded speed, imitating the gait generator's reference."""
 
     def __init__(self, config: Optional[EnvConfig] = None, generator=None, **overrides):
+        """``config`` (default ``EnvConfig()``) with ``overrides``: keyword fields of the top level, group dicts
+        (``terrain={"kind": "noisy"}``) or names of the flat layout (``EnvConfig.build``); ``generator`` the gait
+        generator of the reference (default: the shipped one)."""
         if config is None:
-            config = EnvConfig(**overrides)
+            config = EnvConfig.build(overrides)
         elif overrides:
-            config = dataclasses.replace(config, **overrides)
+            config = config.replace(overrides)
         if not isinstance(config, EnvConfig):
             raise TypeError(f"config must be an EnvConfig, got {type(config).__name__}")
         self.config = cfg = config
         self.generator = ref_lib.load_default() if generator is None else generator
 
-        hfield = terrain_lib.HFIELD if cfg.terrain == "noisy" else None
-        self._sphere_planes = cfg.terrain == "noisy" and cfg.noisy_contact == "planes"
+        hfield = terrain_lib.HFIELD if cfg.terrain.kind == "noisy" else None
+        self._sphere_planes = cfg.terrain.kind == "noisy" and cfg.terrain.noisy_contact == "planes"
         self.mj_model = model_lib.load_model(cfg.torso_actuation, hfield, sphere_planes=self._sphere_planes)
         if abs(self.mj_model.opt.timestep - cfg.sim_dt_s) > 1e-12:
             raise ValueError(f"EnvConfig.sim_dt_s={cfg.sim_dt_s} differs from the MJCF timestep "
@@ -92,10 +94,10 @@ class BipedEnv(Env):
         self._sphere_geoms = self.index.foot_geoms.reshape(-1)           # [8], right 4 then left 4
         self._plane_geoms = self.index.sphere_planes.reshape(-1)         # [8] or [0]
         self._legs = jnp.asarray(cfg.leg_lengths_m, jnp.float32)
-        if cfg.terrain == "noisy":
+        if cfg.terrain.kind == "noisy":
             table, _ = terrain_lib.noisy_plane_table()
             self._terrain_table = jnp.asarray(table, jnp.float32)
-            self._default_terrain_id = terrain_lib.terrain_id(cfg.noisy_realisation, cfg.noisy_resolution_m)
+            self._default_terrain_id = terrain_lib.terrain_id(cfg.terrain.noisy_realisation, cfg.terrain.noisy_resolution_m)
         else:
             self._terrain_table = None
             self._default_terrain_id = 0
@@ -188,7 +190,7 @@ class BipedEnv(Env):
 
     # ------------------------------------------------------------------ reference
     def command(self, info, time_s):
-        return grid.interp_uniform(info["speed_knots_mps"], 0.0, self.config.command_knot_dt_s, time_s)
+        return grid.interp_uniform(info["speed_knots_mps"], 0.0, self.config.command.knot_dt_s, time_s)
 
     def _coefficients(self, speed_mps):
         """The generator's cycle for ``speed_mps``: (re, im, period_s); one network evaluation."""
@@ -227,7 +229,7 @@ class BipedEnv(Env):
         if speed_mps is not None and (np.any(np.asarray(speed_mps) < 0) or np.any(np.asarray(speed_mps) > 3)):
             raise ValueError(f"speed_mps {speed_mps} outside [0, 3] m/s")
         if ramp_rad is not None:
-            if self.config.terrain == "noisy" and not self._sphere_planes and np.any(np.asarray(ramp_rad) != 0):
+            if self.config.terrain.kind == "noisy" and not self._sphere_planes and np.any(np.asarray(ramp_rad) != 0):
                 raise ValueError(f"ramp_rad {ramp_rad} must be 0 on terrain='noisy' with noisy_contact='hfield'")
             terrain_lib.check_ramp_deg(np.rad2deg(np.asarray(ramp_rad)), "ramp_rad (in deg)")
         if terrain_id is not None:
@@ -245,9 +247,9 @@ class BipedEnv(Env):
         """RSI phase (cycles): uniform over the cycle, or over the first ``rsi_window_s`` seconds of it;
         0 (right foot strike) with RSI off."""
         cfg = self.config
-        window = jnp.asarray(cfg.rsi_window_s, jnp.float32)
+        window = jnp.asarray(cfg.reset.rsi_window_s, jnp.float32)
         span = jnp.where(window == 0, 1.0, jnp.minimum(window / period_s, 1.0))
-        return jnp.where(cfg.rsi, jax.random.uniform(rng, ()) * span, 0.0)
+        return jnp.where(cfg.reset.rsi, jax.random.uniform(rng, ()) * span, 0.0)
 
     def reset(self, rng: jax.Array, speed_mps=None, ramp_rad=None, speed_profile_mps=None, terrain_id=None,
               terrain_amplitude_m=None, phase=None, progress=None) -> State:
@@ -257,25 +259,25 @@ class BipedEnv(Env):
         terrain); ``phase`` the RSI phase in cycles; ``progress`` the initial training progress."""
         cfg = self.config
         rng, k_speed, k_ramp, k_phase = jax.random.split(rng, 4)
-        K = cfg.command_knots
+        K = cfg.command.knots
         if speed_profile_mps is not None:
             knots = jnp.asarray(speed_profile_mps, jnp.float32)
             if knots.shape != (K,):
                 raise ValueError(f"speed_profile_mps has shape {knots.shape}, expected ({K},) = (command_knots,)")
         else:
             if speed_mps is None:
-                lo, hi = cfg.speed_range_mps
+                lo, hi = cfg.command.speed_range_mps
                 speed_mps = jax.random.uniform(k_speed, (), minval=lo, maxval=hi)
             knots = jnp.full((K,), speed_mps, jnp.float32)
         if ramp_rad is None:
-            lo, hi = np.deg2rad(cfg.ramp_range_deg)
+            lo, hi = np.deg2rad(cfg.terrain.ramp_range_deg)
             ramp_rad = jax.random.uniform(k_ramp, (), minval=lo, maxval=hi)
-        if cfg.terrain == "noisy" and not self._sphere_planes:
+        if cfg.terrain.kind == "noisy" and not self._sphere_planes:
             ramp_rad = 0.0  # the height field is not tilted
         info = {
             "ramp_rad": jnp.asarray(ramp_rad, jnp.float32),
             "terrain_id": jnp.asarray(self._default_terrain_id if terrain_id is None else terrain_id, jnp.int32),
-            "terrain_amplitude_m": jnp.asarray(cfg.noisy_amplitude_m if terrain_amplitude_m is None
+            "terrain_amplitude_m": jnp.asarray(cfg.terrain.noisy_amplitude_m if terrain_amplitude_m is None
                                                else terrain_amplitude_m, jnp.float32),
             "speed_knots_mps": knots,
         }
@@ -295,10 +297,10 @@ class BipedEnv(Env):
         d0 = mjx.kinematics(m, mjx.make_data(m).replace(qpos=qpos))
         z_low = d0.geom_xpos[self._sphere_geoms, 2] - model_lib.CONTACT_SPHERE_RADIUS_M
         ground = self.ground_height(info, d0.geom_xpos[self._sphere_geoms, 0])
-        z_root = cfg.spawn_clearance_m - jnp.min(z_low - ground)
+        z_root = cfg.reset.spawn_clearance_m - jnp.min(z_low - ground)
         qpos = qpos.at[model_lib.ROOT_Z].set(z_root)
-        vx = v_cmd * jnp.cos(info["ramp_rad"]) if cfg.rsi_root_velocity == "command" else jnp.zeros(())
-        vz = v_cmd * jnp.sin(info["ramp_rad"]) if cfg.rsi_root_velocity == "command" else jnp.zeros(())
+        vx = v_cmd * jnp.cos(info["ramp_rad"]) if cfg.reset.rsi_root_velocity == "command" else jnp.zeros(())
+        vz = v_cmd * jnp.sin(info["ramp_rad"]) if cfg.reset.rsi_root_velocity == "command" else jnp.zeros(())
         qvel = jnp.concatenate([jnp.stack([vx, vz]), qd7]).astype(jnp.float32)
         data = mjx.kinematics(m, mjx.make_data(m).replace(qpos=qpos, qvel=qvel))
 
@@ -366,7 +368,7 @@ class BipedEnv(Env):
             d = mjx.step(m_now, d.replace(ctrl=tau))
             return (d, tau, target), None
 
-        with mjx_solver.patched(cfg.solver_loop, cfg.cholesky, m.opt.iterations, cfg.linesearch):
+        with mjx_solver.patched(cfg.solver.loop, cfg.solver.cholesky, m.opt.iterations, cfg.solver.linesearch):
             (data, tau, last_target), _ = jax.lax.scan(
                 substep, (data0, info["tau_nm"], jnp.zeros_like(info["tau_nm"])), None, length=cfg.n_substeps)
         if action is None:
@@ -387,11 +389,11 @@ class BipedEnv(Env):
         clearance = foot_pos[:, 2] - self.ground_height(info, foot_pos[:, 0])
 
         finite = jnp.all(jnp.isfinite(qpos)) & jnp.all(jnp.isfinite(qvel))
-        is_term = rew.terminated(height, pitch, cfg) | ~finite
+        is_term = rew.terminated(height, pitch, cfg.reward) | ~finite
         terms = rew.terms(q_ref - q7[1:], qd_ref - qd7[1:], height, pitch, force, count, clearance, speed, v_cmd,
-                          tau, cfg)
-        reward = rew.total(terms, info["progress"], is_term, cfg)
-        reward = jnp.where(finite, reward, cfg.termination_reward)
+                          tau, cfg.reward)
+        reward = rew.total(terms, info["progress"], is_term, cfg.reward)
+        reward = jnp.where(finite, reward, cfg.reward.termination_reward)
 
         step_count = info["step"] + 1
         truncation = (step_count >= cfg.episode_steps) & ~is_term
@@ -404,7 +406,7 @@ class BipedEnv(Env):
         metrics.update({f"reward/{k}": v.astype(jnp.float32) for k, v in terms.items()})
         metrics.update(self._state_metrics(data, info, speed_mps=speed))
         metrics.update({"terminated": is_term.astype(jnp.float32),
-                        "gait_phase": rew.gait_phase(force, cfg.contact_force_threshold_n).astype(jnp.float32),
+                        "gait_phase": rew.gait_phase(force, cfg.reward.contact_force_threshold_n).astype(jnp.float32),
                         "force_right_n": force[0], "force_left_n": force[1]})
         done = (is_term | truncation).astype(jnp.float32)
         return state.replace(pipeline_state=data, obs=obs, reward=reward.astype(jnp.float32), done=done,

@@ -8,7 +8,7 @@ Conventions: ``height_m`` is the torso CoM's height above the terrain directly u
 ``pitch_rad`` the torso pitch relative to the world; ``dq``/``dqd`` are reference minus actual for the six
 leg joints in gait order (right hip, knee, ankle, left hip, knee, ankle); foot quantities are indexed
 (right, left). Gait phases: 0 double support, 1 right swing, 2 left swing, 3 flight.
-All numbers come from an ``EnvConfig`` (``cfg``); the step's terms are returned by ``terms`` as a dict and
+All numbers come from a ``RewardConfig`` (``cfg``: an ``EnvConfig``'s ``reward`` group); the step's terms are returned by ``terms`` as a dict and
 summed by ``total``.
 """
 

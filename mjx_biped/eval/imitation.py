@@ -54,11 +54,14 @@ def cycle_at_phase(samples_rad, phase) -> np.ndarray:
     return np.asarray(q, np.float64)
 
 
-def criterion_applies(env_config: dict) -> bool:
-    """True for configurations trained with the full imitation reward (``env_overrides`` or an EnvConfig
-    dict): imitation terms rewarded, no imitation decay, reference in the observation."""
-    return (bool(env_config.get("imitation_reward", True)) and float(env_config.get("imitation_decay_alpha", 0.0)) == 0
-            and bool(env_config.get("reference_in_observation", True)))
+def criterion_applies(env_overrides: dict) -> bool:
+    """True for configurations trained with the full imitation reward (a training config's ``env_overrides``
+    of the biped, any spelling ``EnvConfig.build`` accepts): imitation terms rewarded, no imitation decay,
+    reference in the observation."""
+    from mjx_biped.env.config import EnvConfig
+    cfg = EnvConfig.build(env_overrides)
+    return (bool(cfg.reward.imitation_reward) and float(cfg.reward.imitation_decay_alpha) == 0
+            and bool(cfg.reference_in_observation))
 
 
 def summarise(q7_rad, phase, terminated, speed_per_trial_mps, warmup_steps, reference_fn,

@@ -306,7 +306,7 @@ def _plan_trials(demos, keep, n_policies, env_config, values) -> _Trials:
     n = int(sum(sizes))
     t_pol = np.repeat(np.arange(P), n)
     t_demo = np.tile(np.repeat(np.arange(len(demos)), sizes), P)
-    params = [d.reset_params(env_config.command_knots) for d in demos]
+    params = [d.reset_params(env_config.command.knots) for d in demos]
     return _Trials(
         demos=demos, keep=keep, steps=steps, n_policies=P, values=values, policy=t_pol,
         run=t_pol * len(demos) + t_demo,

@@ -45,19 +45,19 @@ class EvalConfig:
     progress: bool = True
     early_stop: bool = True               # a finished trial frees its slot (benchmarks of the worst case: False)
     share_batch: bool = True              # pad the demos of one environment to one batch size (one compilation)
-    noisy_contact: str = "planes"         # contact model of the noisy planes (EnvConfig.noisy_contact)
+    noisy_contact: str = "planes"         # contact model of the noisy planes (EnvConfig.terrain.noisy_contact)
     merge_table: str | None = None        # Table-1 pools, one of MERGES (None: "all" on a GPU, else "off")
     shrink: bool | None = None            # shrink a pool as its trials finish (None: on a GPU, not on a CPU)
-    solver_loop: str = "while"            # MJX's solver loop (EnvConfig.solver_loop; "fixed": no GPU predicate reads)
-    cholesky: str | None = None           # MJX's Cholesky solves (EnvConfig.cholesky; None: "unrolled" on a GPU)
-    linesearch: str = "scan"              # MJX's line-search loop (EnvConfig.linesearch; "while": stops early)
+    solver_loop: str = "while"            # MJX's solver loop (EnvConfig.solver.loop; "fixed": no GPU predicate reads)
+    cholesky: str | None = None           # MJX's Cholesky solves (EnvConfig.solver.cholesky; None: "unrolled" on a GPU)
+    linesearch: str = "scan"              # MJX's line-search loop (EnvConfig.solver.linesearch; "while": stops early)
 
     def to_dict(self):
         return dataclasses.asdict(self)
 
     def solver_options(self) -> dict:
-        """The EnvConfig fields of MJX's solver that the evaluation sets (``mjx_biped.mjx_solver``)."""
-        return {"solver_loop": self.solver_loop, "cholesky": self.cholesky, "linesearch": self.linesearch}
+        """The EnvConfig paths of MJX's solver that the evaluation sets (``mjx_biped.mjx_solver``)."""
+        return {"solver.loop": self.solver_loop, "solver.cholesky": self.cholesky, "solver.linesearch": self.linesearch}
 
     def resolved(self, backend: str | None = None) -> "EvalConfig":
         """This config with the GPU-dependent choices decided: ``merge_table`` None -> "all" on a GPU
@@ -98,22 +98,23 @@ def slug(text: str) -> str:
 
 def env_config_for(policy, terrain: str, on, noisy_contact: str = "planes", solver: dict | None = None):
     """The evaluation environment of ``terrain`` for ``policy``, long enough and with enough command knots
-    for every demo in ``on`` (the demos that run on it); ``solver``: EnvConfig fields of MJX's solver
+    for every demo in ``on`` (the demos that run on it); ``solver``: EnvConfig paths of MJX's solver
     (``EvalConfig.solver_options``), MJX's own where absent."""
+    from mjx_biped import config_tree
     from mjx_biped.env.config import EnvConfig
     knots = 1
     for d in on:
         if d.profile_mps is not None:
             knots = max(knots, len(d.profile_mps))
-    over = dict(policy.env_overrides)
-    over.update(terrain=terrain, ramp_range_deg=(0.0, 0.0),
-                episode_length_s=max(d.duration_s for d in on), command_knots=knots,
-                command_knot_dt_s=demos_lib.TRACKING_KNOT_DT_S, **(solver or {}))
-    if terrain == "noisy":
-        over["noisy_contact"] = noisy_contact
     try:
-        return EnvConfig(**over)
-    except TypeError as e:
+        over = config_tree.canonical(EnvConfig, policy.env_overrides)
+        over.update({"terrain.kind": terrain, "terrain.ramp_range_deg": (0.0, 0.0),
+                     "episode_length_s": max(d.duration_s for d in on), "command.knots": knots,
+                     "command.knot_dt_s": demos_lib.TRACKING_KNOT_DT_S, **(solver or {})})
+        if terrain == "noisy":
+            over["terrain.noisy_contact"] = noisy_contact
+        return EnvConfig.build(over)
+    except (TypeError, ValueError) as e:
         raise ValueError(f"policy {policy.label!r}: its training env_overrides {policy.env_overrides} do not fit "
                          f"this EnvConfig: {e}") from e
 
@@ -198,7 +199,7 @@ class Evaluator:
         if key not in self._envs:
             t = time.perf_counter()
             self._envs[key] = BipedEnv(env_cfg)
-            self.log(f"  built the {env_cfg.terrain} environment in {time.perf_counter() - t:.1f} s")
+            self.log(f"  built the {env_cfg.terrain.kind} environment in {time.perf_counter() - t:.1f} s")
         return key, self._envs[key]
 
     def rollout(self, env_key, env, policy, varying=()):
@@ -323,7 +324,7 @@ def batch_groups(policies) -> list[list[int]]:
     out: dict = {}
     for i, p in enumerate(policies):
         try:
-            env = _static_env(EnvConfig(**p.env_overrides))
+            env = _static_env(EnvConfig.build(p.env_overrides))
         except (TypeError, ValueError) as e:
             raise ValueError(f"policy {p.label!r}: its training env_overrides {p.env_overrides} do not fit this "
                              f"EnvConfig: {e}") from e

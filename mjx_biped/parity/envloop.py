@@ -111,7 +111,7 @@ class EnvMirror:
             obs = env.observation(qpos, qvel, info, q_prev, ref)
             x = qpos[model_lib.ROOT_X]
             height = qpos[model_lib.ROOT_Z] - env.ground_height(info, x)
-            return info, obs, rew.terminated(height, qpos[model_lib.QPOS_JOINTS.start], cfg)
+            return info, obs, rew.terminated(height, qpos[model_lib.QPOS_JOINTS.start], cfg.reward)
 
         return jax.jit(post)
 

@@ -94,6 +94,4 @@ class CheckpointPolicy:
 def env_for(policy):
     """The flat-ground / ramp environment the policy was trained in (its ``env_overrides``, terrain "plane")."""
     from mjx_biped.env import BipedEnv, EnvConfig
-    overrides = dict(policy.env_overrides)
-    overrides["terrain"] = "plane"
-    return BipedEnv(EnvConfig(**overrides))
+    return BipedEnv(EnvConfig.build({**policy.env_overrides, "terrain.kind": "plane"}))

@@ -123,7 +123,7 @@ class PPOConfig:
 class TrainConfig:
     name: str = "config1"
     env: str = "biped"               # a name of mjx_biped.registry: "biped" (BipedWalk), "toy", ...
-    env_overrides: dict[str, Any] = field(default_factory=dict)
+    env_overrides: dict[str, Any] = field(default_factory=dict)   # {config path: value} (see __post_init__)
     network: NetworkConfig = NetworkConfig()
     ppo: PPOConfig = PPOConfig()
     seed: int = 0
@@ -131,6 +131,17 @@ class TrainConfig:
     keep_checkpoints: int = 3
     log_every_updates: int = 1
     checkpoint_env_state: bool = True  # needed for exact resume (the envs continue mid-episode)
+
+    def __post_init__(self):
+        # env_overrides are kept with every key a path of the environment's config ("reward.speed_weight"), as
+        # mjx_biped.config_tree spells them: configs saved with the flat layout's names, or given group dicts,
+        # compare and save the same. Unknown environments and keys are left for ``validate`` to name.
+        if isinstance(self.env_overrides, dict):
+            try:
+                over = registry.canonical_overrides(self.env, self.env_overrides)
+            except ValueError:
+                over = dict(self.env_overrides)
+            object.__setattr__(self, "env_overrides", over)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -161,12 +172,12 @@ CONFIGS: dict[str, tuple[NetworkConfig, dict, str]] = {
     "config1": (MLP_256, {}, "Configuration 1: MLP 256x256 ReLU policy and value"),
     "config2": (LSTM_64_256, {}, "Configuration 2: LSTM 64 then dense 256 (policy and value)"),
     "config3": (LSTM_256_256, {}, "Configuration 3: LSTM 256 then dense 256 (policy and value)"),
-    "decay025": (MLP_256, {"imitation_decay_alpha": 0.25}, "Configuration 1, imitation decay alpha 0.25"),
-    "decay05": (MLP_256, {"imitation_decay_alpha": 0.5}, "Configuration 1, imitation decay alpha 0.5"),
-    "norsi": (MLP_256, {"rsi": False}, "Configuration 1 without reference state initialisation"),
-    "ppo_baseline": (MLP_256, {"imitation_reward": False},
+    "decay025": (MLP_256, {"reward.imitation_decay_alpha": 0.25}, "Configuration 1, imitation decay alpha 0.25"),
+    "decay05": (MLP_256, {"reward.imitation_decay_alpha": 0.5}, "Configuration 1, imitation decay alpha 0.5"),
+    "norsi": (MLP_256, {"reset.rsi": False}, "Configuration 1 without reference state initialisation"),
+    "ppo_baseline": (MLP_256, {"reward.imitation_reward": False},
                      "PPO baseline: no imitation reward, references still observed"),
-    "noref": (MLP_256, {"imitation_reward": False, "reference_in_observation": False},
+    "noref": (MLP_256, {"reward.imitation_reward": False, "reference_in_observation": False},
               "no reference: neither in the observation nor in the reward"),
 }
 
@@ -195,9 +206,10 @@ SIZE_PRESET_RUN = {"gpu": dict(checkpoint_every_updates=25), "gpu-paper": dict(c
 
 
 def parse_env_override(item: str) -> tuple[str, Any]:
-    """``FIELD=VALUE`` (the CLIs' ``--env-override``) -> (FIELD, VALUE parsed as JSON, else the string)."""
+    """``PATH=VALUE`` (the CLIs' ``--env-override``: a config path such as ``reward.speed_weight``, or a name of
+    the flat layout) -> (PATH, VALUE parsed as JSON, else the string)."""
     if "=" not in item:
-        raise ValueError(f"--env-override {item!r}: expected FIELD=VALUE")
+        raise ValueError(f"--env-override {item!r}: expected PATH=VALUE (e.g. reward.speed_weight=0.6)")
     k, v = item.split("=", 1)
     try:
         return k.strip(), json.loads(v)

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mjx_biped import registry
+from mjx_biped import config_tree, registry
 from mjx_biped.ppo.configs import ConfigError, TrainConfig
 
 POPULATION_FILE = "population.json"
@@ -45,8 +45,9 @@ def member_dir(run_dir, cfg: TrainConfig) -> Path:
 
 
 def static_env(env_cfg, data_fields) -> dict:
-    """An environment config's fields but its member-data fields: what must be equal to share a program."""
-    return {k: v for k, v in dataclasses.asdict(env_cfg).items() if k not in data_fields}
+    """An environment config's leaves (``{path: value}``) but its member-data fields: what must be equal to
+    share a program."""
+    return {k: v for k, v in config_tree.flatten(env_cfg).items() if k not in data_fields}
 
 
 def static_part(cfg: TrainConfig) -> str:
@@ -88,14 +89,15 @@ def differing_fields(env_cfgs, fields) -> tuple[str, ...]:
     """Those of ``fields`` whose values differ between these environment configs."""
     first = env_cfgs[0]
     return tuple(f for f in fields
-                 if any(np.any(np.asarray(getattr(e, f)) != np.asarray(getattr(first, f))) for e in env_cfgs[1:]))
+                 if any(np.any(np.asarray(config_tree.get(e, f)) != np.asarray(config_tree.get(first, f)))
+                        for e in env_cfgs[1:]))
 
 
 def stacked_values(env_cfgs, fields) -> dict[str, np.ndarray]:
     """``fields`` of each environment config, stacked on a leading axis (float32, or bool for switches)."""
     out = {}
     for f in fields:
-        v = np.stack([np.asarray(getattr(e, f)) for e in env_cfgs])
+        v = np.stack([np.asarray(config_tree.get(e, f)) for e in env_cfgs])
         out[f] = v if v.dtype == bool else v.astype(np.float32)
     return out
 

@@ -32,6 +32,11 @@ class ToyEnvConfig:
     reference_in_observation: bool = True
     action_size: int = 2
 
+    # not a field (no annotation): the biped's paths of the same switches (mjx_biped.config_tree), so that the
+    # training configurations' environment overrides (``ppo.configs.CONFIGS``) apply to both environments
+    ALIASES = {"reward.imitation_decay_alpha": "imitation_decay_alpha", "reset.rsi": "rsi",
+               "reward.imitation_reward": "imitation_reward"}
+
 
 # the fields that may differ between the members of one program (as mjx_biped.env.config.MEMBER_DATA_FIELDS)
 MEMBER_DATA_FIELDS = ("imitation_decay_alpha", "rsi", "imitation_reward", "reference_in_observation")
