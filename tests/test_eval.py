@@ -395,7 +395,7 @@ def test_commands_reach_each_trial_and_slots_do_not_matter(evaluated):
     every trial to the end (no early stop: another slot assignment) gives the same traces up to each fall."""
     ev, pol = evaluated["ev"], evaluated["pol"]
     (d,) = [x for x in ev.demos if x.name == "velocity"]
-    ro = next(v for k, v in ev._rollouts.items() if "\"terrain\": \"plane\"" in k[0])
+    ro = next(v for k, v in ev._rollouts.items() if "\"kind\": \"plane\"" in k[0])
     a = ro.run(d, pol, batch=2, early_stop=True)
     b = ro.run(d, pol, batch=2, early_stop=False)
     assert a["batch"] == 2 and d.size > 2
@@ -415,7 +415,7 @@ def test_merged_pool_shrinks_and_matches_the_refilled_slots(evaluated):
     of other batch sizes aside), and simulates fewer slot steps than a batch that does not shrink."""
     ev, pol, res = evaluated["ev"], evaluated["pol"], evaluated["res"]
     group = [d for d in ev.demos if d.name in D.TABLE_DEMOS]
-    ro = next(v for k, v in ev._rollouts.items() if "\"terrain\": \"noisy\"" in k[0])
+    ro = next(v for k, v in ev._rollouts.items() if "\"kind\": \"noisy\"" in k[0])
     tr = ro.run_many(group, pol, early_stop=True, shrink=True, min_batch=8)     # untrained: trials fall
     n = sum(d.size for d in group)
     assert tr["noisy"]["batches"][0] == n and len(tr["noisy"]["batches"]) >= 2
@@ -479,7 +479,7 @@ def test_an_lstm_policy_keeps_its_hidden_state_across_segments(evaluated):
     from mjx_biped.eval import policy as P
     from mjx_biped.eval import rollout as ro_lib
     ev = evaluated["ev"]
-    env = next(e for k, e in ev._envs.items() if "\"terrain\": \"plane\"" in k)
+    env = next(e for k, e in ev._envs.items() if "\"kind\": \"plane\"" in k)
     pol = P.untrained("config2", seed=2)
     (d,) = [x for x in ev.demos if x.name == "velocity"]
     d = dataclasses.replace(d, duration_s=0.12, warmup_s=0.0)            # 12 control steps
