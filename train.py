@@ -19,6 +19,11 @@ alpha, RSI, the imitation-reward and reference switches) are one program; other 
 actuation) make separate programs, run one after the other. Member <name> / seed k writes a single run's
 directory ``RUN_DIR/<name>/seed<k>`` (exportable alone), ``RUN_DIR/population.json`` lists them, and
 ``--resume RUN_DIR`` resumes them all (but a member stopped for non-finite values).
+``--time-limit-s S`` bounds the wall time of this process (from its start, compilation included): after each
+update, when another update and its checkpoint are predicted to end past S seconds, the update just finished is
+checkpointed and the run stops with a "time limit" line and exit status 0; the same run continues with
+``--resume RUN_DIR`` (and a new limit). A population's programs not started yet start on that resume. The
+checks run in Python between updates (``mjx_biped.ppo.time_budget``); leave a margin for the curve plot and exit.
 Multi-host: start the same command on every host with ``--distributed`` (calls
 ``jax.distributed.initialize()``; coordinator address etc. from the usual JAX environment variables).
 """
@@ -29,6 +34,7 @@ import argparse
 import dataclasses
 import datetime
 import sys
+import time
 from pathlib import Path
 
 
@@ -77,6 +83,9 @@ def parse_args(argv=None):
                     help="set an environment-config field (VALUE parsed as JSON, else a string); repeatable")
     ap.add_argument("--run-dir", help="default: runs/<config>-<preset>-<UTC time>")
     ap.add_argument("--max-updates", type=int, help="stop after this many updates in all (resume continues)")
+    ap.add_argument("--time-limit-s", type=float, metavar="S",
+                    help="stop cleanly, with a checkpoint, before S seconds of wall time since this process started "
+                         "(resume continues)")
     ap.add_argument("--resume", metavar="RUN_DIR", help="continue RUN_DIR from its latest checkpoint")
     ap.add_argument("--distributed", action="store_true", help="jax.distributed.initialize() first")
     ap.add_argument("--compile-cache", metavar="DIR",
@@ -111,6 +120,7 @@ def _fixed_on_resume(args) -> list[str]:
 
 
 def main(argv=None) -> int:
+    t_main0 = time.perf_counter()   # where --time-limit-s counts from
     ap, args = parse_args(argv)
     from mjx_biped.ppo import configs
 
@@ -124,7 +134,8 @@ def main(argv=None) -> int:
     import jax
     if args.distributed:
         jax.distributed.initialize()
-    from mjx_biped.ppo import population, runlog, trainer
+    from mjx_biped.ppo import checkpoint as ckpt_lib, population, runlog, trainer
+    from mjx_biped.ppo.time_budget import TimeBudget
 
     try:
         if args.compile_cache:   # before anything compiles
@@ -163,6 +174,11 @@ def main(argv=None) -> int:
             configs.validate(c, len(jax.devices()))
         if args.max_updates is not None and args.max_updates < 1:
             raise configs.ConfigError("--max-updates must be >= 1")
+        try:
+            budget = TimeBudget(args.time_limit_s, start_s=t_main0) if args.time_limit_s is not None else None
+        except ValueError as e:
+            raise configs.ConfigError(f"--time-limit-s {args.time_limit_s:g}: expected a positive, finite number "
+                                      f"of seconds") from e
     except (configs.ConfigError, ValueError, FileNotFoundError) as e:
         print(f"train.py: error: {e}", file=sys.stderr)
         return 2
@@ -171,6 +187,8 @@ def main(argv=None) -> int:
     groups = population.groups(cfgs) if is_population else [cfgs]
     if is_population and not args.resume:
         population.record(run_dir, cfgs)
+        for c in cfgs:   # every member's config now: a resume after a time limit starts the programs not yet run
+            runlog.write_config(population.member_dir(run_dir, c), c)
 
     from mjx_biped.ppo.curves import plot_curves
     if preset == "cpu-smoke" and cfgs[0].env == "biped":
@@ -193,9 +211,13 @@ def main(argv=None) -> int:
                  f"{[population.member_name(c) for c in group]}" if is_population else ""))
         # a program of one member trains as a single run, in its member directory
         where = population.member_dir(run_dir, cfg) if is_population and len(group) == 1 else run_dir
+        member_dirs = [population.member_dir(run_dir, c) for c in group] if is_population else [run_dir]
+        # a population's program stopped by a time limit before it started has no checkpoint: it starts afresh
+        resume = bool(args.resume) and (not is_population or any(
+            ckpt_lib.latest_step(d / "checkpoints") is not None for d in member_dirs))
         try:
-            trainer.train(group if len(group) > 1 else cfg, where, resume=bool(args.resume),
-                          num_updates=args.max_updates)
+            trainer.train(group if len(group) > 1 else cfg, where, resume=resume, num_updates=args.max_updates,
+                          time_budget=budget)
         except (configs.ConfigError, FileNotFoundError) as e:
             print(f"train.py: error: {e}", file=sys.stderr)
             return 2
@@ -205,7 +227,14 @@ def main(argv=None) -> int:
         except trainer.Interrupted as e:
             print(f"train.py: interrupted: {e}", file=sys.stderr)
             return 130
-        done += [population.member_dir(run_dir, c) for c in group] if is_population else [run_dir]
+        except trainer.TimeLimitReached as e:
+            trained = [d for d in done + member_dirs if (d / "metrics.csv").is_file()]
+            print(f"train.py: {e}")
+            if trained:
+                print("training curves so far: " + "; ".join(str(plot_curves(d)) for d in trained))
+            print(f"continue with: python train.py --resume {run_dir} --time-limit-s S")
+            return 0
+        done += member_dirs
     print("done: " + "; ".join(f"{d} (training curve {plot_curves(d)})" for d in done))
     print(f"next: python -m mjx_biped.ppo.policy export {done[0]} assets/checkpoints/NAME   (a small policy-only "
           f"checkpoint), then python eval.py --checkpoint {done[0]} --demos walk   (the walk test with imitation)")

@@ -17,7 +17,8 @@ state (the update is a select per member) and is reported; the others go on. Eac
 directory a single run writes (``<run_dir>/<name>/seed<k>/``), so its checkpoints, exports and curves are those
 of a single run.
 
-Python only runs between updates (logging, checkpoints); nothing Python runs inside an update.
+Python only runs between updates (logging, checkpoints, the signal and time-limit checks); nothing Python runs
+inside an update.
 """
 
 from __future__ import annotations
@@ -48,6 +49,7 @@ from mjx_biped.ppo import runlog
 from mjx_biped.ppo import schedules
 from mjx_biped.ppo.configs import ConfigError, PPOConfig, TrainConfig, validate
 from mjx_biped.ppo.networks import ActorCritic, make_actor_critic
+from mjx_biped.ppo.time_budget import TimeBudget
 
 AXIS = "d"
 
@@ -398,6 +400,15 @@ class Interrupted(RuntimeError):
     """SIGINT or SIGTERM during training: the last finished update was checkpointed and the run stopped."""
 
 
+class TimeLimitReached(RuntimeError):
+    """The ``time_budget`` of ``train`` would be exceeded by another update: the last finished update was
+    checkpointed and the run stopped (``update`` None: the program was not started, nothing was written)."""
+
+    def __init__(self, message: str, update: int | None = None):
+        super().__init__(message)
+        self.update = update
+
+
 @contextlib.contextmanager
 def _stop_on_signals():
     """While training: SIGINT / SIGTERM set ``flag["signal"]`` (checked between updates) instead of raising
@@ -428,7 +439,8 @@ def non_finite(metrics) -> list[str]:
 # ---------------------------------------------------------------------------------------------- the loop
 def train(cfg, run_dir: str | Path | None, *, resume: bool = False, num_updates: int | None = None,
           devices=None, env=None, log=print, progress_line: bool = True,
-          trainer: Trainer | None = None, seeds=None) -> tuple[Trainer, TrainState, list]:
+          trainer: Trainer | None = None, seeds=None,
+          time_budget: TimeBudget | None = None) -> tuple[Trainer, TrainState, list]:
     """Train (or resume) and return (trainer, final state, metric rows).
 
     ``cfg``: a TrainConfig, or a list of them - the members of a population (``mjx_biped.ppo.population``;
@@ -438,8 +450,17 @@ def train(cfg, run_dir: str | Path | None, *, resume: bool = False, num_updates:
     ``trainer``: an already built Trainer for the same program (reuses its compiled functions).
     A population's member ``<name>`` / seed k writes ``run_dir/<name>/seed<k>`` (``population.member_dir``);
     the returned state has a leading member axis and the rows are one list per member.
+    ``time_budget`` (``mjx_biped.ppo.time_budget``; one may span several calls): raise ``TimeLimitReached``
+    without starting when a further program is predicted not to fit in what is left (the first always starts),
+    and after an update when another one and its checkpoint would end past the limit (that update is
+    checkpointed first, so a resume continues from it).
     """
     t_start = time.perf_counter()
+    if time_budget is not None:
+        if not time_budget.allows_start():
+            raise TimeLimitReached(f"time limit: not started ({time_budget.describe()}; starting a program was "
+                                   f"predicted to take {time_budget.startup_s:.1f} s)")
+        time_budget.program_starts()
     if seeds is not None and len(seeds) > 1:
         if isinstance(cfg, (list, tuple)):
             raise ValueError("train(): give a list of members or seeds, not both")
@@ -503,6 +524,8 @@ def train(cfg, run_dir: str | Path | None, *, resume: bool = False, num_updates:
     t_loop0 = time.perf_counter()
 
     def save(which, update):
+        if time_budget is not None:
+            time_budget.save_starts()
         host = jax.device_get(ts) if cfgs and any(ckpt_dirs[i] is not None for i in which) else None
         for i in which:
             if ckpt_dirs[i] is not None:
@@ -511,6 +534,8 @@ def train(cfg, run_dir: str | Path | None, *, resume: bool = False, num_updates:
                               state_for_checkpoint(trainer, one),
                               {**checkpoint_meta(trainer), "train_config": member_cfgs[i].to_dict()},
                               cfg.keep_checkpoints)
+        if time_budget is not None:
+            time_budget.save_ends()
 
     def close_loggers(**summary):
         for lg in loggers:
@@ -520,11 +545,15 @@ def train(cfg, run_dir: str | Path | None, *, resume: bool = False, num_updates:
 
     with _stop_on_signals() as stop:
         for u in range(start_update, last):
+            if time_budget is not None:
+                time_budget.update_starts()
             if cfgs:
                 ts, metrics = trainer.update_fn(ts, values, jnp.asarray(active))
             else:
                 ts, metrics = trainer.update_fn(ts)
             metrics = jax.device_get(metrics)
+            if time_budget is not None:
+                time_budget.update_ends()
             now = time.perf_counter()
             if t_first is None:
                 t_first = now
@@ -566,13 +595,21 @@ def train(cfg, run_dir: str | Path | None, *, resume: bool = False, num_updates:
                     who = f"{names[i]} | " if cfgs else ""
                     log(who + runlog.progress_line(row, last, p.samples_per_update, eta))
             periodic = bool(cfg.checkpoint_every_updates) and done_updates % cfg.checkpoint_every_updates == 0
-            if (periodic or stop["signal"]) and done_updates != last:
+            # the time check comes before the save: a save of this update then serves both
+            out_of_time = time_budget is not None and not time_budget.allows_update()
+            if (periodic or stop["signal"] or out_of_time) and done_updates != last:
                 save([i for i in range(M) if active[i]], done_updates)
             if stop["signal"] and done_updates != last:
                 close_loggers(stopped=f"{stop['signal']} at update {done_updates}")
                 raise Interrupted(f"{stop['signal']} at update {done_updates}: checkpoint of update "
                                   f"{done_updates} written"
                                   + (f"; continue with `python train.py --resume {run_dir}`" if run_dir else ""))
+            if out_of_time and done_updates != last:
+                close_loggers(stopped=f"time limit at update {done_updates}")
+                raise TimeLimitReached(
+                    f"time limit: stopped after update {done_updates} of {last} ({time_budget.describe()})"
+                    + (f"; checkpoint of update {done_updates} written" if run_dir is not None else ""),
+                    done_updates)
     if last > start_update:
         save([i for i in range(M) if active[i]], last)
     close_loggers()
