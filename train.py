@@ -236,8 +236,10 @@ def main(argv=None) -> int:
             return 0
         done += member_dirs
     print("done: " + "; ".join(f"{d} (training curve {plot_curves(d)})" for d in done))
-    print(f"next: python -m mjx_biped.ppo.policy export {done[0]} assets/checkpoints/NAME   (a small policy-only "
-          f"checkpoint), then python eval.py --checkpoint {done[0]} --demos walk   (the walk test with imitation)")
+    export = (f"{run_dir} OUT_DIR   (each member's small policy-only checkpoint in OUT_DIR/<name>/seed<k>)"
+              if is_population else f"{done[0]} assets/checkpoints/NAME   (a small policy-only checkpoint)")
+    print(f"next: python -m mjx_biped.ppo.policy export {export}, then python eval.py --checkpoint {done[0]} "
+          f"--demos walk   (the walk test with imitation)")
     if preset == "cpu-smoke" and cfgs[0].env == "biped":
         print("note: a cpu-smoke policy does not walk (use --preset cpu on a CPU)")
     return 0

@@ -14,11 +14,25 @@ policy every trial falls within a second, so early stopping (a fallen trial free
 default for untrained policies (--early-stop auto) and the whole horizon of every trial is simulated: the
 worst case, what a policy that never falls and never reaches the goal would cost.
 Prints a table; not a test.
+
+XLA's GPU options change what a step costs; they are read from ``XLA_FLAGS`` when JAX starts, so compare them
+one process each (the header prints the value in effect):
+
+    CB=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL
+    python bench/eval_throughput.py ARGS                              # "default": XLA's own settings
+    XLA_FLAGS=$CB python bench/eval_throughput.py ARGS                # "cb": command buffers that include loops
+    XLA_FLAGS="$CB --xla_gpu_command_buffer_unroll_loops=true" python bench/eval_throughput.py ARGS
+                                                                      # "cb-unroll": loops unrolled into them
+    XLA_FLAGS=--xla_gpu_autotune_level=0 python bench/eval_throughput.py ARGS
+                                                                      # "noautotune": kernels chosen untimed
+
+(``docs/performance.md`` has what each measured.)
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -30,7 +44,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 def main(argv=None) -> int:
     from mjx_biped.eval import cli
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], epilog=__doc__[__doc__.index("XLA's GPU"):],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--checkpoint", help="a checkpoint path (default: an untrained config1 policy)")
     p.add_argument("--config", default="config1", help="configuration of the untrained policy")
     p.add_argument("--demos", default="velocity,rotation,noisy", help="comma-separated (default: the Table-1 demos)")
@@ -76,7 +91,8 @@ def main(argv=None) -> int:
     print(f"device: {jax.devices()[0].device_kind} ({jax.default_backend()}), policy: {pol.label}, "
           f"early stop: {early}, segment: {args.segment_steps} steps, noisy contact: {args.noisy_contact}, "
           f"merge table: {cfg.merge_table}, shrink: {cfg.shrink}, solver loop: {cfg.solver_loop}, "
-          f"cholesky: {cfg.cholesky}, linesearch: {cfg.linesearch}", flush=True)
+          f"cholesky: {cfg.cholesky}, linesearch: {cfg.linesearch}, XLA_FLAGS={os.environ.get('XLA_FLAGS', '')!r}",
+          flush=True)
     t = time.perf_counter()
     cold = ev.evaluate(pol)
     t_cold = time.perf_counter() - t
