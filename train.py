@@ -23,7 +23,8 @@ directory ``RUN_DIR/<name>/seed<k>`` (exportable alone), ``RUN_DIR/population.js
 update, when another update and its checkpoint are predicted to end past S seconds, the update just finished is
 checkpointed and the run stops with a "time limit" line and exit status 0; the same run continues with
 ``--resume RUN_DIR`` (and a new limit). A population's programs not started yet start on that resume. The
-checks run in Python between updates (``mjx_biped.ppo.time_budget``); leave a margin for the curve plot and exit.
+checks run in Python between updates (``mjx_biped.ppo.time_budget``; until a second update, the next is
+predicted to take as long as the first, compilation included); leave a margin for the curve plot and exit.
 Multi-host: start the same command on every host with ``--distributed`` (calls
 ``jax.distributed.initialize()``; coordinator address etc. from the usual JAX environment variables).
 """
