@@ -63,17 +63,17 @@ def canonical(cls, overrides: dict | None) -> dict[str, Any]:
     renamed. A key that is neither raises a ValueError naming it and the paths there are."""
     known = set(paths(cls))
     groups = {p.split(".")[0] for p in known if "." in p}
-    legacy = getattr(cls, "ALIASES", {})
+    aliases = getattr(cls, "ALIASES", {})
     out: dict[str, Any] = {}
     for key, value in (overrides or {}).items():
         if key in groups and isinstance(value, dict):
             items = {f"{key}.{k}": v for k, v in value.items()}
         else:
-            items = {legacy.get(key, key): value}
+            items = {aliases.get(key, key): value}
         for path, v in items.items():
             if path not in known:
-                raise ValueError(f"{cls.__name__} has no field {key!r}; its fields: {sorted(known)}"
-                                 + (f" (or a name of {cls.__name__}.ALIASES)" if legacy else ""))
+                raise ValueError(f"{cls.__name__} has no field {path!r}; its fields: {sorted(known)}"
+                                 + (f" (or a name of {cls.__name__}.ALIASES)" if aliases else ""))
             out[path] = v
     return out
 
