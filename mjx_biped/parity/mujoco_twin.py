@@ -116,12 +116,15 @@ def _foot_force_decoder(mj_model: mujoco.MjModel, d0):
 
 
 def _mjx_start(mj_model, qpos0, qvel0):
+    import jax
     import jax.numpy as jnp
     from mujoco import mjx
 
     mx = mjx.put_model(mj_model, impl="jax")
     d0 = mjx.make_data(mx)
-    d0 = mjx.forward(mx, d0.replace(qpos=jnp.asarray(qpos0, d0.qpos.dtype), qvel=jnp.asarray(qvel0, d0.qvel.dtype)))
+    # jitted: an eager mjx.forward costs several times its compilation on a CPU
+    d0 = jax.jit(mjx.forward)(mx, d0.replace(qpos=jnp.asarray(qpos0, d0.qpos.dtype),
+                                             qvel=jnp.asarray(qvel0, d0.qvel.dtype)))
     return mx, d0, _foot_force_decoder(mj_model, d0)
 
 
