@@ -488,8 +488,10 @@ def test_an_lstm_policy_keeps_its_hidden_state_across_segments(evaluated):
     # the same trials by hand: trial i starts from fold_in(PRNGKey(0), i) with its grid cell's command
     cells = d.reset_params(env.config.command_knots)
     keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(0), i))(jnp.arange(d.size))
-    state = jax.vmap(lambda k, s, r, t, m: env.reset(k, speed_profile_mps=s, ramp_rad=r, terrain_id=t,
-                                                     terrain_amplitude_m=m))(
+    # jitted: an eager vmapped reset costs more than its compilation, and its output's arrays would make the
+    # jitted step below compile a second time for the state it returns
+    state = jax.jit(jax.vmap(lambda k, s, r, t, m: env.reset(k, speed_profile_mps=s, ramp_rad=r, terrain_id=t,
+                                                             terrain_amplitude_m=m)))(
         keys, *(jnp.asarray(cells[k]) for k in ro_lib.RESET_KEYS))
     apply, step = jax.jit(pol.apply_fn()), jax.jit(jax.vmap(env.step))
     for zero_every in (None, 4):
