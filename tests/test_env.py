@@ -28,6 +28,20 @@ def plane():
     return env, jax.jit(jax.vmap(env.reset)), jax.jit(jax.vmap(env.step))
 
 
+@pytest.fixture(scope="module")
+def noisy_envs():
+    """``noisy_envs(contact)``: the noisy-terrain environment with that contact model and its jitted, vmapped
+    reset and step, built once for the module (the tests that step it share the compilations)."""
+    built = {}
+
+    def get(contact):
+        if contact not in built:
+            env = BipedEnv(generator=GEN, terrain="noisy", noisy_contact=contact)
+            built[contact] = env, jax.jit(jax.vmap(env.reset)), jax.jit(jax.vmap(env.step))
+        return built[contact]
+    return get
+
+
 # ---------------------------------------------------------------- config
 @pytest.mark.parametrize("kwargs, match", [
     (dict(max_torque_nm=(500, -500, 300, 150, 500, 300, 150)), "max_torque_nm"),
@@ -374,13 +388,14 @@ def test_256_envs_20_steps_no_nan_torso_none():
 
 
 @pytest.mark.parametrize("contact", T.NOISY_CONTACTS)
-def test_noisy_terrain_per_env_height_fields(contact):
-    env = BipedEnv(generator=GEN, terrain="noisy", noisy_contact=contact)
+def test_noisy_terrain_per_env_height_fields(contact, noisy_envs):
+    env, reset, step = noisy_envs(contact)
     assert env.config.ramp_range_deg == (0.0, 0.0)
-    n = 4
-    ids = jnp.array([T.terrain_id("NP0", 2.0), T.terrain_id("NP0", 2.0), T.terrain_id("NP1", 1.0), 0])
-    amps = jnp.array([0.0, 0.05, 0.1, 0.2])
-    reset, step = jax.jit(jax.vmap(env.reset)), jax.jit(jax.vmap(env.step))
+    n = N       # the batch size of the zero-amplitude test below, which shares the planes' compiled step
+    ids = jnp.array([T.terrain_id("NP0", 2.0), T.terrain_id("NP0", 2.0), T.terrain_id("NP1", 1.0), 0,
+                     T.terrain_id("NP1", 0.5), T.terrain_id("NP0", 1.0), T.terrain_id("NP1", 2.0),
+                     T.terrain_id("NP0", 0.5)])
+    amps = jnp.array([0.0, 0.05, 0.1, 0.2, 0.03, 0.15, 0.12, 0.07])
     s = reset(jax.random.split(jax.random.PRNGKey(9), n), jnp.full((n,), 1.0), None, None, ids, amps)
     clear = _sphere_clearance(env, s)
     np.testing.assert_allclose(clear.min(axis=1), 0.02, atol=1e-5)   # flat start: same as the plane
@@ -424,28 +439,30 @@ def test_noisy_terrain_per_env_height_fields(contact):
     assert len(set(np.round(np.asarray(ground_x0), 4))) == n  # each env really has its own terrain
 
 
-def test_noisy_planes_at_zero_amplitude_are_the_flat_floor_and_its_ramps(plane):
+def test_noisy_planes_at_zero_amplitude_are_the_flat_floor_and_its_ramps(plane, noisy_envs):
     """The per-sphere ground planes on a zero-amplitude noisy plane, with a ramp added to the profile,
     reproduce the plane terrain's trajectory on flat ground and on ramps (same contacts, one per sphere; only
     round-off from the posed planes differs): what lets the evaluation run flat, ramp and noisy trials in one
-    batch."""
-    flat = plane[0]
-    noisy = BipedEnv(generator=GEN, terrain="noisy", noisy_contact="planes")
-    n, steps = 4, 30
+    batch. (Both stepped by the module's compiled steps, N environments each.)"""
+    flat, flat_reset, flat_step = plane
+    noisy, noisy_reset, noisy_step = noisy_envs("planes")
+    n, steps = N, 30
     keys = jax.random.split(jax.random.PRNGKey(11), n)
-    ramps = jnp.deg2rad(jnp.array([0.0, 8.0, -12.0, 15.0]))
+    ramps = jnp.deg2rad(jnp.array([0.0, 8.0, -12.0, 15.0, -15.0, 4.0, -6.0, 11.0]))
+    speeds = jnp.ones(n)
     actions = 0.3 * jax.random.normal(jax.random.PRNGKey(12), (steps, n, flat.action_size))
 
-    def rollout(env, **kw):
-        s = jax.vmap(lambda k, r: env.reset(k, speed_mps=1.0, ramp_rad=r, **kw))(keys, ramps)
-        def body(s, a):
-            s = jax.vmap(env.step)(s, a)
-            return s, (s.pipeline_state.qpos, s.metrics["force_right_n"] + s.metrics["force_left_n"],
-                       s.metrics["height_m"], s.obs)
-        return jax.lax.scan(body, s, actions)[1]
+    def rollout(s, step):
+        out = []
+        for a in actions:
+            s = step(s, a)
+            out.append((s.pipeline_state.qpos, s.metrics["force_right_n"] + s.metrics["force_left_n"],
+                        s.metrics["height_m"], s.obs))
+        return [jnp.stack(x) for x in zip(*out)]          # each [steps, n, ...]
 
-    q_flat, f_flat, h_flat, o_flat = jax.jit(lambda: rollout(flat))()
-    q_noisy, f_noisy, h_noisy, o_noisy = jax.jit(lambda: rollout(noisy, terrain_amplitude_m=0.0))()
+    q_flat, f_flat, h_flat, o_flat = rollout(flat_reset(keys, speeds, ramps), flat_step)
+    q_noisy, f_noisy, h_noisy, o_noisy = rollout(noisy_reset(keys, speeds, ramps, None, None, jnp.zeros(n)),
+                                                 noisy_step)
     assert float(jnp.max(f_flat)) > 500.0                       # the feet carry the robot
     assert float(jnp.ptp(q_flat[-1, :, 1])) > 0.05              # the ramps differ: the robots stand at other heights
     np.testing.assert_allclose(np.asarray(q_noisy), np.asarray(q_flat), atol=5e-4)
@@ -454,4 +471,4 @@ def test_noisy_planes_at_zero_amplitude_are_the_flat_floor_and_its_ramps(plane):
     np.testing.assert_allclose(np.asarray(o_noisy[..., OBS_SLICES["ramp"]])[..., 0],
                                np.broadcast_to(np.asarray(ramps), (steps, n)), rtol=1e-6)
     with pytest.raises(ValueError, match="hfield"):
-        BipedEnv(generator=GEN, terrain="noisy", noisy_contact="hfield").check_episode_params(ramp_rad=np.array([0.1]))
+        noisy_envs("hfield")[0].check_episode_params(ramp_rad=np.array([0.1]))
