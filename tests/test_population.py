@@ -17,6 +17,8 @@ from mjx_biped.ppo import configs, population, trainer
 from mjx_biped.ppo.configs import make_config
 
 SEEDS = (3, 7)
+# trainer.build: one compilation per program for the session (conftest.py)
+pytestmark = pytest.mark.usefixtures("shared_trainers")
 
 
 def small_cfg(name="config1"):

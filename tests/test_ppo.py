@@ -27,6 +27,8 @@ from mjx_biped.ppo.configs import ConfigError, Schedule, make_config
 from mjx_biped.ppo.toy_env import ToyEnv, ToyEnvConfig
 
 ROOT = Path(__file__).resolve().parent.parent
+# trainer.build: one compilation per program for the session (conftest.py)
+pytestmark = pytest.mark.usefixtures("shared_trainers")
 
 
 def small_cfg(name="config1", net_extra=None, **ppo):
