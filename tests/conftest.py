@@ -6,6 +6,13 @@ import os
 os.environ.setdefault("MUJOCO_GL", "osmesa")
 os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
 
+# XLA's CPU backend without LLVM's optimisations (read when JAX starts its backend, before any test runs): most of
+# the suite's time is compiling small programs run for a few steps, and at level 0 they compile in about 60 % of
+# the time and run about 2.4 times slower. Floating-point semantics are the same (no fast-math either way), so
+# results differ only by float round-off (e.g. fused multiply-adds). Subprocesses that set XLA_FLAGS add to this.
+XLA_TEST_FLAGS = "--xla_backend_optimization_level=0"
+if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + XLA_TEST_FLAGS).strip()
 
 import dataclasses  # noqa: E402
 import json  # noqa: E402
