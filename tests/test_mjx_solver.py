@@ -1,6 +1,8 @@
 """``mjx_biped.mjx_solver``: the fixed-trip solver loop, the unrolled Cholesky solves and the while_loop line search
 give MJX's own results."""
 
+from concurrent.futures import ThreadPoolExecutor
+
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -48,7 +50,11 @@ def contact_rollouts():
     torques = jnp.asarray(20.0 * rng.standard_normal((n, N_PHYSICS_STEPS, mc.nu)), jnp.float32)
     variants = [("while", "xla", "scan"), ("fixed", "xla", "scan"), ("while", "unrolled", "scan"),
                 ("while", "xla", "while")]
-    runs = {v: _rollout(mx, qpos0, torques, *v) for v in variants}
+    # the four programs compile two at a time (XLA compiles without holding the GIL; ``patched`` is per thread)
+    with mjx_solver.patched():
+        pass                                         # the stand-ins installed once, before the threads
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        runs = dict(zip(variants, pool.map(lambda v: _rollout(mx, qpos0, torques, *v), variants)))
     assert float(jnp.abs(runs[MJX][1]).max()) > 1.0, "no contact force: the solver was not exercised"
     return runs
 
