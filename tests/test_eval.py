@@ -8,8 +8,8 @@ rollout each, tiny grids, short horizons.
 from __future__ import annotations
 
 import dataclasses
-
 import math
+from concurrent.futures import ThreadPoolExecutor
 
 
 import numpy as np
@@ -451,11 +451,15 @@ def test_many_policies_in_one_batch_give_each_its_own_results(evaluated):
     assert varying == ("imitation_reward", "reference_in_observation")
     values = suite.member_values(ecfgs, varying)
     (d,) = [x for x in ev.demos if x.name == "velocity"]
-    many = ro_lib.Rollout(env, pols[0], ev.config.segment_steps, varying=varying).run_many(
-        [d], pols, batch=2, values=values)
     noref_env = BipedEnv(ecfgs[2])
-    alone = [ro_one.run(d, pols[0], batch=2), ro_one.run(d, pols[1], batch=2),
-             ro_lib.Rollout(noref_env, pols[2], ev.config.segment_steps).run(d, pols[2], batch=2)]
+    # the batch of three and the no-reference policy alone are two new programs: they compile (and run) at once,
+    # on two threads (XLA compiles without holding the GIL)
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        many = pool.submit(ro_lib.Rollout(env, pols[0], ev.config.segment_steps, varying=varying).run_many,
+                           [d], pols, batch=2, values=values)
+        noref = pool.submit(ro_lib.Rollout(noref_env, pols[2], ev.config.segment_steps).run, d, pols[2], batch=2)
+        many, noref = many.result(), noref.result()
+    alone = [ro_one.run(d, pols[0], batch=2), ro_one.run(d, pols[1], batch=2), noref]
     for got, want in zip(many, alone):
         got = got["velocity"]
         assert got["policies"] == 3 and got["trial_steps"] == want["trial_steps"]
@@ -484,28 +488,31 @@ def test_an_lstm_policy_keeps_its_hidden_state_across_segments(evaluated):
     pol = P.untrained("config2", seed=2)
     (d,) = [x for x in ev.demos if x.name == "velocity"]
     d = dataclasses.replace(d, duration_s=0.12, warmup_s=0.0)            # 12 control steps
-    a = ro_lib.Rollout(env, pol, segment_steps=4).run(d, pol, batch=4)
-    # the same trials by hand: trial i starts from fold_in(PRNGKey(0), i) with its grid cell's command
-    cells = d.reset_params(env.config.command_knots)
-    keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(0), i))(jnp.arange(d.size))
-    # jitted: an eager vmapped reset costs more than its compilation, and its output's arrays would make the
-    # jitted step below compile a second time for the state it returns
-    state = jax.jit(jax.vmap(lambda k, s, r, t, m: env.reset(k, speed_profile_mps=s, ramp_rad=r, terrain_id=t,
-                                                             terrain_amplitude_m=m)))(
-        keys, *(jnp.asarray(cells[k]) for k in ro_lib.RESET_KEYS))
-    apply, step = jax.jit(pol.apply_fn()), jax.jit(jax.vmap(env.step))
-    for zero_every in (None, 4):
-        st, carry, x = state, pol.nets.initial_carry(d.size), [np.asarray(state.metrics["x_m"])]
-        for t in range(12):
-            first = jnp.full((d.size,), 1.0 if t == 0 or (zero_every and t % zero_every == 0) else 0.0)
-            carry, action = apply(pol.normalizer, pol.params, carry, st.obs, first)
-            st = step(st, action)
-            x.append(np.asarray(st.metrics["x_m"]))
-        x = np.stack(x, axis=1)
-        if zero_every is None:
-            np.testing.assert_allclose(a["x_m"], x, atol=1e-6)
-        else:
-            assert np.abs(a["x_m"] - x).max() > 1e-6
+    # the evaluation's rollout on a thread while the loop by hand below compiles its own programs (XLA compiles
+    # without holding the GIL)
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        evaluated_run = pool.submit(ro_lib.Rollout(env, pol, segment_steps=4).run, d, pol, batch=4)
+        # the same trials by hand: trial i starts from fold_in(PRNGKey(0), i) with its grid cell's command
+        cells = d.reset_params(env.config.command_knots)
+        keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(0), i))(jnp.arange(d.size))
+        # jitted: an eager vmapped reset costs more than its compilation, and its output's arrays would make the
+        # jitted step below compile a second time for the state it returns
+        state = jax.jit(jax.vmap(lambda k, s, r, t, m: env.reset(k, speed_profile_mps=s, ramp_rad=r, terrain_id=t,
+                                                                 terrain_amplitude_m=m)))(
+            keys, *(jnp.asarray(cells[k]) for k in ro_lib.RESET_KEYS))
+        apply, step = jax.jit(pol.apply_fn()), jax.jit(jax.vmap(env.step))
+        by_hand = {}
+        for zero_every in (None, 4):
+            st, carry, x = state, pol.nets.initial_carry(d.size), [np.asarray(state.metrics["x_m"])]
+            for t in range(12):
+                first = jnp.full((d.size,), 1.0 if t == 0 or (zero_every and t % zero_every == 0) else 0.0)
+                carry, action = apply(pol.normalizer, pol.params, carry, st.obs, first)
+                st = step(st, action)
+                x.append(np.asarray(st.metrics["x_m"]))
+            by_hand[zero_every] = np.stack(x, axis=1)
+        a = evaluated_run.result()
+    np.testing.assert_allclose(a["x_m"], by_hand[None], atol=1e-6)
+    assert np.abs(a["x_m"] - by_hand[4]).max() > 1e-6
 
 
 def test_shrink_ladder_and_pools():
