@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from concurrent.futures import ThreadPoolExecutor
 
 import jax
 import numpy as np
@@ -41,12 +42,15 @@ def leaves(ts):
 def test_a_member_trains_as_the_single_run_of_its_seed(pop, tmp_path):
     cfg, tr = pop
     N = 3
-    _, ts_pop, hist_pop = trainer.train(cfg, tmp_path / "pop", num_updates=N, progress_line=False, trainer=tr,
-                                        seeds=SEEDS)
     single = trainer.build(cfg)                    # one compilation for both seeds' single runs
-    for i, seed in enumerate(SEEDS):
-        _, ts_one, hist_one = trainer.train(dataclasses.replace(cfg, seed=seed), None, num_updates=N,
-                                            progress_line=False, trainer=single)
+    # the single runs on a thread while the population trains (two programs compiling at once)
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        singles = pool.submit(lambda: [trainer.train(dataclasses.replace(cfg, seed=seed), None, num_updates=N,
+                                                     progress_line=False, trainer=single) for seed in SEEDS])
+        _, ts_pop, hist_pop = trainer.train(cfg, tmp_path / "pop", num_updates=N, progress_line=False, trainer=tr,
+                                            seeds=SEEDS)
+        singles = singles.result()
+    for i, (_, ts_one, hist_one) in enumerate(singles):
         for a, b in zip(leaves(trainer.member(ts_pop, i)), leaves(ts_one)):
             np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=2e-4, atol=2e-5)
         for k in ("episode/reward", "total_loss", "approx_kl", "learning_rate"):
@@ -86,10 +90,13 @@ def test_configurations_that_differ_in_numbers_are_one_program_and_train_as_thei
     assert len(population.groups(cfgs)) == 1
     assert population.varying_fields(cfgs) == ("imitation_decay_alpha", "rsi", "imitation_reward")
     N = 2
-    tr, ts_pop, hist_pop = trainer.train(cfgs, tmp_path, num_updates=N, progress_line=False)
+    # the three single runs (three programs) on two threads while the population trains
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        singles = [pool.submit(trainer.train, c, None, num_updates=N, progress_line=False) for c in cfgs]
+        tr, ts_pop, hist_pop = trainer.train(cfgs, tmp_path, num_updates=N, progress_line=False)
+        singles = [f.result() for f in singles]
     assert tr.members == 3 and tr.varying == ("imitation_decay_alpha", "rsi", "imitation_reward")
-    for i, c in enumerate(cfgs):
-        _, ts_one, hist_one = trainer.train(c, None, num_updates=N, progress_line=False)
+    for i, (c, (_, ts_one, hist_one)) in enumerate(zip(cfgs, singles)):
         for a, b in zip(leaves(trainer.member(ts_pop, i)), leaves(ts_one)):
             np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=2e-4, atol=2e-5)
         for k in ("episode/reward", "total_loss", "reward_per_step"):
