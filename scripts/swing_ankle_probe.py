@@ -1,0 +1,97 @@
+"""Does the contact term's swing-clearance reward pay a policy for holding its swing ankle off the reference?
+
+    python scripts/swing_ankle_probe.py CHECKPOINT [--speed-mps 1.2] [--steps 400] [--warmup-steps 100]
+
+Rolls the policy (deterministic) on flat ground at a constant command, then, for every step after the warm-up
+in which one foot's centre of mass is >= 2 cm above the other's (that foot is "swing"), recomputes with MuJoCo C
+kinematics the swing foot's clearance with its ankle set to the reference angle, and prints per swing step
+(means): the ankle's deviation from the reference (deg, + dorsiflexed), the contact term's swing-clearance part
+with the policy's ankle minus with the reference ankle (what the deviation earns), and the ankle position
+imitation term's loss (what it costs). The terms are the environment's (``mjx_biped.env.rewards``), with the
+weights of the policy's training configuration.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from mjx_biped import model as model_lib
+from mjx_biped.env.biped import BipedEnv
+from mjx_biped.env.config import EnvConfig
+from mjx_biped.eval import policy as pol_lib
+
+SWING_MARGIN_M = 0.02
+ANKLES = ((0, 3), (1, 6))   # (foot index, its ankle's index among the seven joints of model.JOINT_NAMES)
+
+
+def rollout(policy, env, speed_mps, steps):
+    """qpos [steps, nq] and the reference leg angles [steps, 6] (rad) after each control step."""
+    state = jax.vmap(lambda k: env.reset(k, speed_mps=speed_mps, ramp_rad=0.0))(jax.random.split(
+        jax.random.PRNGKey(0), 1))
+    act, step = jax.jit(policy.act_fn()), jax.jit(jax.vmap(env.step))
+    carry = policy.nets.initial_carry(1)
+    qpos, q_ref = [], []
+    for _ in range(steps):
+        carry, a = act(policy.normalizer, policy.params, carry, state, jnp.zeros(1))
+        state = step(state, a)
+        qpos.append(np.asarray(state.pipeline_state.qpos[0]))
+        q_ref.append(np.asarray(env.reference_angles(state.info["speed_cmd_mps"][0], state.info["phase"][0])))
+    return np.array(qpos), np.array(q_ref)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("checkpoint")
+    ap.add_argument("--speed-mps", type=float, default=1.2)
+    ap.add_argument("--steps", type=int, default=400)
+    ap.add_argument("--warmup-steps", type=int, default=100)
+    args = ap.parse_args(argv)
+    policy = pol_lib.load(args.checkpoint)
+    cfg = EnvConfig.build(policy.env_overrides)
+    rc = cfg.reward
+    qpos_t, ref_t = rollout(policy, BipedEnv(cfg), args.speed_mps, args.steps)
+
+    m = model_lib.load_model(cfg.torso_actuation)
+    d = mujoco.MjData(m)
+    feet = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n) for n in model_lib.FOOT_BODIES]
+
+    def clearance_m(qpos):
+        d.qpos[:] = qpos
+        mujoco.mj_kinematics(m, d)
+        return np.array([d.xipos[f][2] for f in feet])
+
+    def swing_part(c):
+        return 0.5 / (1.0 + np.exp(rc.swing_clearance_gain * abs(c - rc.swing_clearance_m)))
+
+    def ankle_term(err_r, err_l):
+        return rc.imitation_pos_weights[2] * np.exp(-rc.imitation_pos_exp_scale * np.hypot(err_r, err_l))
+
+    rows = []
+    for qpos, q_ref in zip(qpos_t[args.warmup_steps:], ref_t[args.warmup_steps:]):
+        err = q_ref - qpos[model_lib.QPOS_JOINTS][1:]           # reference minus actual, gait order
+        c = clearance_m(qpos)
+        for foot, j in ANKLES:
+            if c[foot] < c[1 - foot] + SWING_MARGIN_M:
+                continue
+            at_ref = qpos.copy()
+            at_ref[model_lib.QPOS_JOINTS.start + j] = q_ref[j - 1]
+            err_at_ref = err.copy()
+            err_at_ref[j - 1] = 0.0
+            rows.append((-np.degrees(err[j - 1]), swing_part(c[foot]) - swing_part(clearance_m(at_ref)[foot]),
+                         ankle_term(err[2], err[5]) - ankle_term(err_at_ref[2], err_at_ref[5])))
+    if not rows:
+        raise SystemExit(f"no swing step found in {args.steps} steps: the policy did not walk")
+    r = np.array(rows)
+    print(f"{args.checkpoint}: {len(r)} swing-foot steps at {args.speed_mps} m/s")
+    print(f"  swing ankle minus reference: {r[:, 0].mean():+.1f} deg (mean), {np.abs(r[:, 0]).mean():.1f} deg (mean abs)")
+    print(f"  swing-clearance reward earned by the deviation: {r[:, 1].mean():+.4f} per step")
+    print(f"  ankle position term lost to it:                 {r[:, 2].mean():+.4f} per step")
+
+
+if __name__ == "__main__":
+    main()
