@@ -55,6 +55,21 @@ LINESEARCH = ("scan", "while")      # EnvConfig.solver.linesearch
 CHOLESKY = ("xla", "unrolled")      # EnvConfig.solver.cholesky
 _local = threading.local()
 
+# jaxlib's CPU LAPACK kernels before 0.11.2 split a large batch over XLA's intra-op thread pool and wait for the
+# parts from a thread of that same pool (jax::ParallelBatchMap under jax::CholeskyFactorization): once as many
+# batched Cholesky calls run at once as the pool has threads, every thread waits and the program hangs for good
+# (docs/performance.md, "CPU hang"). The unrolled solves call no LAPACK kernel. Batches up to this many
+# environments per device have not hung here.
+CPU_LAPACK_SAFE_BATCH = 320
+LAPACK_BATCH_FIXED_IN_JAX = (0, 11, 2)
+
+
+def lapack_batch_can_hang(backend: str, batch_per_device: int, jax_version: str = jax.__version__) -> bool:
+    """Whether MJX's own ("xla") Cholesky solves risk the CPU LAPACK hang above for this batch."""
+    version = tuple(int(x) for x in jax_version.split(".")[:3] if x.isdigit())
+    return (backend == "cpu" and version < LAPACK_BATCH_FIXED_IN_JAX
+            and int(batch_per_device) > CPU_LAPACK_SAFE_BATCH)
+
 
 def _while_loop(cond_fun, body_fun, init_val):
     trips = getattr(_local, "trips", None)

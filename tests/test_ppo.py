@@ -558,6 +558,34 @@ def test_auto_preset_is_the_papers_minibatch_on_a_gpu():
     assert (cpu.num_envs, cpu.unroll_length, cpu.minibatch_size, cpu.total_env_steps) == (256, 20, 256, 6_000_000)
 
 
+def test_large_cpu_batches_get_the_unrolled_cholesky(monkeypatch, capsys):
+    """jaxlib's CPU LAPACK batch split can hang (mjx_solver.lapack_batch_can_hang): train.py then picks the
+    unrolled solves for more than CPU_LAPACK_SAFE_BATCH environments per CPU device, says so and records it;
+    an explicit choice, a GPU, a small batch, a fixed jax and an env without a solver are left alone."""
+    from mjx_biped import mjx_solver
+    safe = mjx_solver.CPU_LAPACK_SAFE_BATCH
+    assert mjx_solver.lapack_batch_can_hang("cpu", safe + 1, "0.10.2")
+    assert not mjx_solver.lapack_batch_can_hang("cpu", safe, "0.10.2")
+    assert not mjx_solver.lapack_batch_can_hang("cpu", 8192, "0.11.2")
+    assert not mjx_solver.lapack_batch_can_hang("gpu", 8192, "0.10.2")
+    sys.path.insert(0, str(ROOT))
+    import train as train_cli
+    monkeypatch.setattr(mjx_solver, "LAPACK_BATCH_FIXED_IN_JAX", (999,))    # whatever jax this machine has
+
+    def build(*argv, backend="cpu", devices=1):
+        return train_cli.build_config(train_cli.parse_args(["--config", "config1", *argv])[1], backend,
+                                      num_devices=devices)[0].env_overrides.get("solver.cholesky")
+
+    assert build("--num-envs", str(safe + 1)) == "unrolled"
+    assert "solver.cholesky=unrolled" in capsys.readouterr().out
+    assert build("--num-envs", str(2 * safe), devices=2) is None          # per device: at the limit
+    assert build("--num-envs", str(safe)) is None
+    assert build("--num-envs", "4096", backend="gpu") is None
+    assert build("--num-envs", "4096", "--env-override", "solver.cholesky=xla") == "xla"
+    assert build("--num-envs", "4096", "--env-override", "cholesky=xla") == "xla"        # the flat name
+    assert build("--num-envs", "4096", "--env", "toy") is None
+
+
 # ------------------------------------------------------------------------ presets vs the real env config
 @pytest.mark.parametrize("name", list(configs.CONFIGS))
 def test_every_preset_sets_real_biped_env_fields(name):
