@@ -112,24 +112,7 @@ def build_config(args, backend: str, name: str | None = None, num_devices: int =
     cfg = configs.make_config(name or (args.config or ["config1"])[0], preset=preset, env=args.env or "biped",
                               env_overrides=env_over, ppo_overrides=over["ppo"], network_overrides=over["network"],
                               **over["run"])
-    return _cpu_safe_cholesky(cfg, backend, num_devices), preset
-
-
-def _cpu_safe_cholesky(cfg, backend: str, num_devices: int):
-    """The config with ``solver.cholesky=unrolled`` when MJX's LAPACK solves could hang this CPU run
-    (``mjx_solver.lapack_batch_can_hang``) and the user chose no Cholesky; a note says so. The choice is
-    recorded in the run's config like any override (same dynamics to float32 rounding)."""
-    from mjx_biped import mjx_solver, registry
-
-    has_solver = any(f.name == "solver" for f in dataclasses.fields(registry.config_class(cfg.env)))
-    if not has_solver or "solver.cholesky" in cfg.env_overrides:    # env_overrides are paths (TrainConfig)
-        return cfg
-    per_device = cfg.ppo.num_envs // max(1, num_devices)
-    if not mjx_solver.lapack_batch_can_hang(backend, per_device):
-        return cfg
-    print(f"note: {per_device} environments per CPU device: MJX's LAPACK Cholesky solves can hang at more than "
-          f"{mjx_solver.CPU_LAPACK_SAFE_BATCH} with this jax; using --env-override solver.cholesky=unrolled")
-    return dataclasses.replace(cfg, env_overrides={**cfg.env_overrides, "solver.cholesky": "unrolled"})
+    return configs.cpu_safe_cholesky(cfg, backend, num_devices), preset
 
 
 def _fixed_on_resume(args) -> list[str]:

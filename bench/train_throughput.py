@@ -108,6 +108,7 @@ def main(argv=None):
     env_over = dict(configs.parse_env_override(x) for x in args.env_override)
     cfg = configs.make_config(args.config, preset=args.preset, env=args.env, checkpoint_every_updates=0,
                               log_every_updates=10**9, ppo_overrides=over, env_overrides=env_over)
+    cfg = configs.cpu_safe_cholesky(cfg, jax.default_backend(), len(jax.devices()))
     configs.validate(cfg, len(jax.devices()))
     dev = jax.devices()[0]
     print(f"device: {dev.device_kind} x {len(jax.devices())} ({jax.default_backend()}), jax {jax.__version__}")
@@ -149,10 +150,10 @@ def main(argv=None):
                ratio=rate_train / env_r["steps_per_s"])
     if args.population > 1:
         names = args.population_configs or [cfg.name]
-        members = [dataclasses.replace(configs.make_config(
+        members = [dataclasses.replace(configs.cpu_safe_cholesky(configs.make_config(
             names[i % len(names)], preset=args.preset, env=args.env, checkpoint_every_updates=0,
-            log_every_updates=10**9, ppo_overrides=over, env_overrides=env_over), seed=i // len(names))
-            for i in range(args.population)]
+            log_every_updates=10**9, ppo_overrides=over, env_overrides=env_over), jax.default_backend(),
+            len(jax.devices()), log=lambda _: None), seed=i // len(names)) for i in range(args.population)]
         res["population"] = population_run(members, train_wall, res)
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=2))

@@ -59,7 +59,7 @@ _local = threading.local()
 # parts from a thread of that same pool (jax::ParallelBatchMap under jax::CholeskyFactorization): once as many
 # batched Cholesky calls run at once as the pool has threads, every thread waits and the program hangs for good
 # (docs/performance.md, "CPU hang"). The unrolled solves call no LAPACK kernel. Batches up to this many
-# environments per device have not hung here.
+# environments per device have not been seen to hang.
 CPU_LAPACK_SAFE_BATCH = 320
 LAPACK_BATCH_FIXED_IN_JAX = (0, 11, 2)
 

@@ -248,6 +248,23 @@ def make_config(name: str = "config1", preset: str | None = None, env: str = "bi
     return cfg
 
 
+def cpu_safe_cholesky(cfg: TrainConfig, backend: str, num_devices: int = 1, log=print) -> TrainConfig:
+    """``cfg`` with ``solver.cholesky=unrolled`` when MJX's LAPACK solves could hang this run on a CPU
+    (``mjx_solver.lapack_batch_can_hang``) and ``env_overrides`` choose no Cholesky (``log`` says so);
+    otherwise ``cfg`` itself. Recorded like any override; the same dynamics to float32 rounding."""
+    from mjx_biped import mjx_solver   # jax and MJX: imported only when a config is resolved for a backend
+
+    has_solver = any(f.name == "solver" for f in dataclasses.fields(registry.config_class(cfg.env)))
+    if not has_solver or "solver.cholesky" in cfg.env_overrides:    # env_overrides are paths (TrainConfig)
+        return cfg
+    per_device = cfg.ppo.num_envs // max(1, num_devices)
+    if not mjx_solver.lapack_batch_can_hang(backend, per_device):
+        return cfg
+    log(f"note: {per_device} environments per CPU device: MJX's LAPACK Cholesky solves can hang at more than "
+        f"{mjx_solver.CPU_LAPACK_SAFE_BATCH} with this jax; using --env-override solver.cholesky=unrolled")
+    return dataclasses.replace(cfg, env_overrides={**cfg.env_overrides, "solver.cholesky": "unrolled"})
+
+
 # ------------------------------------------------------------------------------------------- validation
 def _check_schedule(s: Schedule, what: str):
     if not isinstance(s, Schedule):

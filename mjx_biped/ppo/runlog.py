@@ -109,8 +109,8 @@ class RunLogger:
         csv.writer(self._fh).writerow([row.get(k, "") for k in self._fields])
         self._fh.flush()
         if self.tb is not None:
-            # one Summary event per update holding every scalar (the same scalars per tag as one add_scalar
-            # each, at a sixth of the host time: it runs once per update per member, between device calls)
+            # one Summary event per row holding every scalar, not one event per scalar: the same curves for
+            # much less host time, which runs once per update and member between device calls
             values = [self._summary.Value(tag=k, simple_value=float(v)) for k, v in row.items()
                       if k not in ("update", "env_steps") and isinstance(v, (int, float)) and math.isfinite(v)]
             self.tb.add_summary(self._summary(value=values), int(row["env_steps"]))
