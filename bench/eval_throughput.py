@@ -152,6 +152,8 @@ def main(argv=None) -> int:
         t = time.perf_counter()
         ev.evaluate_many(pols)
         many_cold = time.perf_counter() - t
+        # Printed at once: a run cut short by a time limit still reports the cold pass of the batch.
+        print(f"{N} policies as one batch, cold pass (compilation included): {many_cold:.1f} s", flush=True)
         t = time.perf_counter()
         many = ev.evaluate_many(pols)
         many_warm = time.perf_counter() - t
