@@ -5,6 +5,7 @@
     python bench/eval_throughput.py --checkpoint RUN_DIR    # a trained policy (early stop then applies)
     python bench/eval_throughput.py --quick                 # CPU-sized grid
     python bench/eval_throughput.py --policies 15           # + 15 policies' grids as one batch, beside one's
+    python bench/eval_throughput.py --policies 15 --skip-one  # the batch alone (run the baseline as its own process)
 
 A pool is one batched rollout: a demo, or on a GPU (``--merge-table auto`` = ``on``) the three Table-1 demos
 together on the noisy planes (``terrain``: velocity + rotation together, noisy alone; ``mjx_biped.eval.suite``);
@@ -42,57 +43,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 
-def main(argv=None) -> int:
-    from mjx_biped.eval import cli
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], epilog=__doc__[__doc__.index("XLA's GPU"):],
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--checkpoint", help="a checkpoint path (default: an untrained config1 policy)")
-    p.add_argument("--config", default="config1", help="configuration of the untrained policy")
-    p.add_argument("--demos", default="velocity,rotation,noisy", help="comma-separated (default: the Table-1 demos)")
-    p.add_argument("--quick", action="store_true")
-    p.add_argument("--trials", type=int, default=None)
-    p.add_argument("--max-batch", type=int, default=None)
-    p.add_argument("--early-stop", choices=("auto", "on", "off"), default="auto",
-                   help="auto: off for an untrained policy, on for a checkpoint")
-    p.add_argument("--segment-steps", type=int, default=100)
-    p.add_argument("--duration-s", type=float, default=None,
-                   help="override every demo's duration (per-step cost measurements only: not the real grid)")
-    p.add_argument("--no-share-batch", action="store_true",
-                   help="run each demo at its own batch size (one compilation per demo, no padding)")
-    cli.add_pool_arguments(p)
-    p.add_argument("--compile-cache", metavar="DIR", help="persistent XLA compilation cache")
-    p.add_argument("--warm-passes", type=int, default=1,
-                   help="run the warm pass this many times and print each one's wall time (the table is the first)")
-    p.add_argument("--policies", type=int, default=1, metavar="N",
-                   help="also evaluate N policies as one batch per pool (Evaluator.evaluate_many: untrained seeds "
-                        "0..N-1 of --config, or --checkpoint N times) and print its wall time beside one policy's")
-    args = p.parse_args(argv)
-    if args.policies < 1:
-        p.error(f"--policies {args.policies}: expected >= 1")
-    if args.warm_passes < 1:
-        p.error(f"--warm-passes {args.warm_passes}: expected >= 1")
-    if args.compile_cache:
-        from mjx_biped import compile_cache
-        compile_cache.enable(args.compile_cache)
-    import jax
-    from mjx_biped.eval import policy as policy_lib, suite
-    pol = policy_lib.load(args.checkpoint) if args.checkpoint else policy_lib.untrained(args.config)
-    early = {"on": True, "off": False, "auto": bool(args.checkpoint)}[args.early_stop]
-    demos = tuple(d for d in args.demos.split(",") if d)
-    cfg = suite.EvalConfig(demos=demos, quick=args.quick, trials=args.trials, max_batch=args.max_batch,
-                           segment_steps=args.segment_steps, progress=False, early_stop=early,
-                           share_batch=not args.no_share_batch, **cli.pool_options(args)).resolved()
-    ev = suite.Evaluator(cfg, log=lambda *a: None)
-    if args.duration_s is not None:
-        import dataclasses
-        ev.demos = [dataclasses.replace(d, duration_s=args.duration_s, warmup_s=min(d.warmup_s, args.duration_s / 2))
-                    for d in ev.demos]
-        print(f"NOTE: every demo shortened to {args.duration_s} s (per-step cost measurement, not the real grid)")
-    print(f"device: {jax.devices()[0].device_kind} ({jax.default_backend()}), policy: {pol.label}, "
-          f"early stop: {early}, segment: {args.segment_steps} steps, noisy contact: {args.noisy_contact}, "
-          f"merge table: {cfg.merge_table}, shrink: {cfg.shrink}, solver loop: {cfg.solver_loop}, "
-          f"cholesky: {cfg.cholesky}, linesearch: {cfg.linesearch}, XLA_FLAGS={os.environ.get('XLA_FLAGS', '')!r}",
-          flush=True)
+def time_one_policy(ev, pol, args):
+    """Cold and warm passes of one policy's grid with the per-pool table; returns (cold_s, warm_s)."""
     t = time.perf_counter()
     cold = ev.evaluate(pol)
     t_cold = time.perf_counter() - t
@@ -144,27 +96,99 @@ def main(argv=None) -> int:
         print(f"warm passes: {' '.join(f'{w:.1f}' for w in walls)} s (median {np.median(walls):.1f} s)")
     print(f"grid size: {tot_trials} trials; wall time: {t_warm:.1f} s warm, {t_cold:.1f} s cold (compilation and "
           f"environment construction included)")
-    if args.policies > 1:
-        import dataclasses
-        N = args.policies
-        pols = ([dataclasses.replace(pol, label=f"{pol.label} #{i}") for i in range(N)] if args.checkpoint
-                else [policy_lib.untrained(args.config, seed=i) for i in range(N)])
-        t = time.perf_counter()
-        ev.evaluate_many(pols)
-        many_cold = time.perf_counter() - t
-        # Printed at once: a run cut short by a time limit still reports the cold pass of the batch.
-        print(f"{N} policies as one batch, cold pass (compilation included): {many_cold:.1f} s", flush=True)
-        t = time.perf_counter()
-        many = ev.evaluate_many(pols)
-        many_warm = time.perf_counter() - t
+    return t_cold, t_warm
+
+
+def time_many_policies(ev, pol, args, policy_lib, t_cold=None, t_warm=None):
+    """Cold and warm passes of --policies N policies' grids as one batch, beside one policy's times when
+    given."""
+    import dataclasses
+    N = args.policies
+    pols = ([dataclasses.replace(pol, label=f"{pol.label} #{i}") for i in range(N)] if args.checkpoint
+            else [policy_lib.untrained(args.config, seed=i) for i in range(N)])
+    t = time.perf_counter()
+    ev.evaluate_many(pols)
+    many_cold = time.perf_counter() - t
+    # Printed at once: a run cut short by a time limit still reports the cold pass of the batch.
+    print(f"{N} policies as one batch, cold pass (compilation included): {many_cold:.1f} s", flush=True)
+    t = time.perf_counter()
+    many = ev.evaluate_many(pols)
+    many_warm = time.perf_counter() - t
+    print(f"{N} policies as one batch, warm pass: {many_warm:.1f} s", flush=True)
+    if t_warm is not None:
         print(f"{'':24} {'one policy':>12} {f'{N} as one batch':>16}")
         print(f"{'cold s':24} {t_cold:12.1f} {many_cold:16.1f}")
         print(f"{'warm s':24} {t_warm:12.1f} {many_warm:16.1f}")
-        for name, pool in many[0]["_meta"]["pools"].items():
-            print(f"  pool {name}: {pool['trials']} trials, batches {'>'.join(str(b) for b in pool['batches'])}, "
-                  f"{pool['wall_s']:.1f} s warm")
-        print(f"{N} policies' grids in {many_warm / t_warm:.2f} x one policy's warm time "
-              f"({N * t_warm / many_warm:.2f} x the policies per second)")
+    for name, pool in many[0]["_meta"]["pools"].items():
+        print(f"  pool {name}: {pool['trials']} trials, batches {'>'.join(str(b) for b in pool['batches'])}, "
+              f"{pool['wall_s']:.1f} s warm")
+    if t_warm is not None:
+        print(f"{N} policies' grids in {many_warm / t_warm:.2f} x one policy's warm time, {many_cold / t_cold:.2f} x "
+              f"its cold time ({N * t_warm / many_warm:.2f} x the policies per second warm)")
+
+
+def main(argv=None) -> int:
+    from mjx_biped.eval import cli
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], epilog=__doc__[__doc__.index("XLA's GPU"):],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--checkpoint", help="a checkpoint path (default: an untrained config1 policy)")
+    p.add_argument("--config", default="config1", help="configuration of the untrained policy")
+    p.add_argument("--demos", default="velocity,rotation,noisy", help="comma-separated (default: the Table-1 demos)")
+    p.add_argument("--quick", action="store_true")
+    p.add_argument("--trials", type=int, default=None)
+    p.add_argument("--max-batch", type=int, default=None)
+    p.add_argument("--early-stop", choices=("auto", "on", "off"), default="auto",
+                   help="auto: off for an untrained policy, on for a checkpoint")
+    p.add_argument("--segment-steps", type=int, default=100)
+    p.add_argument("--duration-s", type=float, default=None,
+                   help="override every demo's duration (per-step cost measurements only: not the real grid)")
+    p.add_argument("--no-share-batch", action="store_true",
+                   help="run each demo at its own batch size (one compilation per demo, no padding)")
+    cli.add_pool_arguments(p)
+    p.add_argument("--skip-one", action="store_true",
+                   help="with --policies N: skip the one-policy passes and time only the N-policy batch (for a time "
+                        "limit that cannot hold both; run the one-policy baseline as its own process on the same "
+                        "machine)")
+    p.add_argument("--compile-cache", metavar="DIR", help="persistent XLA compilation cache")
+    p.add_argument("--warm-passes", type=int, default=1,
+                   help="run the warm pass this many times and print each one's wall time (the table is the first)")
+    p.add_argument("--policies", type=int, default=1, metavar="N",
+                   help="also evaluate N policies as one batch per pool (Evaluator.evaluate_many: untrained seeds "
+                        "0..N-1 of --config, or --checkpoint N times) and print its wall time beside one policy's")
+    args = p.parse_args(argv)
+    if args.policies < 1:
+        p.error(f"--policies {args.policies}: expected >= 1")
+    if args.skip_one and args.policies < 2:
+        p.error(f"--skip-one needs --policies N with N >= 2 (got --policies {args.policies})")
+    if args.warm_passes < 1:
+        p.error(f"--warm-passes {args.warm_passes}: expected >= 1")
+    if args.compile_cache:
+        from mjx_biped import compile_cache
+        compile_cache.enable(args.compile_cache)
+    import jax
+    from mjx_biped.eval import policy as policy_lib, suite
+    pol = policy_lib.load(args.checkpoint) if args.checkpoint else policy_lib.untrained(args.config)
+    early = {"on": True, "off": False, "auto": bool(args.checkpoint)}[args.early_stop]
+    demos = tuple(d for d in args.demos.split(",") if d)
+    cfg = suite.EvalConfig(demos=demos, quick=args.quick, trials=args.trials, max_batch=args.max_batch,
+                           segment_steps=args.segment_steps, progress=False, early_stop=early,
+                           share_batch=not args.no_share_batch, **cli.pool_options(args)).resolved()
+    ev = suite.Evaluator(cfg, log=lambda *a: None)
+    if args.duration_s is not None:
+        import dataclasses
+        ev.demos = [dataclasses.replace(d, duration_s=args.duration_s, warmup_s=min(d.warmup_s, args.duration_s / 2))
+                    for d in ev.demos]
+        print(f"NOTE: every demo shortened to {args.duration_s} s (per-step cost measurement, not the real grid)")
+    print(f"device: {jax.devices()[0].device_kind} ({jax.default_backend()}), policy: {pol.label}, "
+          f"early stop: {early}, segment: {args.segment_steps} steps, noisy contact: {args.noisy_contact}, "
+          f"merge table: {cfg.merge_table}, shrink: {cfg.shrink}, solver loop: {cfg.solver_loop}, "
+          f"cholesky: {cfg.cholesky}, linesearch: {cfg.linesearch}, XLA_FLAGS={os.environ.get('XLA_FLAGS', '')!r}",
+          flush=True)
+    t_cold = t_warm = None
+    if not args.skip_one:
+        t_cold, t_warm = time_one_policy(ev, pol, args)
+    if args.policies > 1:
+        time_many_policies(ev, pol, args, policy_lib, t_cold, t_warm)
     return 0
 
 

@@ -268,6 +268,10 @@ def test_table1_pools_only_seeds_and_never_compares_a_quick_grid():
     q = [r for r in quick if r["kind"] == "ours"][0]
     assert q["row"] == "q (quick grid)" and q["paper_row"] == ""
     assert set(R.compare_to_paper(q).values()) == {""}
+    # the figures group the same way: two recipes of one configuration are two curves, each named by its policy
+    assert list(R._groups({"cpu": res(0, 256), "gpu": res(0, 8192)}, "velocity")) == ["cpu", "gpu"]
+    assert {k: len(v) for k, v in R._groups({"s0": res(0, 8192), "s1": res(1, 8192)}, "velocity").items()} == {
+        "config1 [torso=world]": 2}
 
 
 # ----------------------------------------------------------------------------------- CLI errors

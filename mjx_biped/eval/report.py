@@ -83,6 +83,14 @@ def _recipe(train_config: dict) -> str:
                       default=str)
 
 
+def seed_group_key(label: str, res: dict) -> tuple[str, str, str]:
+    """Policies with equal keys are seeds of one recipe on the same grids: (configuration group, training config
+    without ``_NOT_THE_RECIPE``, evaluation config). Table rows and figures aggregate over it."""
+    meta = res.get("_meta", {})
+    return (meta.get("group", label), _recipe(meta.get("train_config", {})),
+            json.dumps(meta.get("eval_config", {}), sort_keys=True))
+
+
 def table_rows(all_results: dict) -> list[dict]:
     """Rows: ours (one per policy), a mean +- SD row per configuration evaluated with several seeds (policies
     whose training configs differ only in the seed, ``_NOT_THE_RECIPE``, evaluated on the same grids), the
@@ -97,8 +105,7 @@ def table_rows(all_results: dict) -> list[dict]:
         rows.append({"row": label + (" (quick grid)" if quick else ""), "kind": "ours",
                      "configuration": meta.get("group", ""), "paper_row": "" if quick else
                      PAPER_ROW_OF.get(cfg_name, ""), "n": 1, **vals, **{k + "_sd": math.nan for k in vals}})
-        key = (meta.get("group", label), _recipe(tc), json.dumps(meta.get("eval_config", {}), sort_keys=True))
-        groups.setdefault(key, []).append(("" if quick else cfg_name, vals))
+        groups.setdefault(seed_group_key(label, res), []).append(("" if quick else cfg_name, vals))
     for (g, *_), members in groups.items():
         if len(members) < 2:
             continue
@@ -245,12 +252,25 @@ def _plt():
 
 
 def _groups(all_results, demo):
-    """{group: [results of its policies having ``demo``]} in insertion order."""
-    g = {}
+    """{name: [results of its policies having ``demo``]} in insertion order, one entry per seed group
+    (``seed_group_key``). The name is the configuration group, or the policy's label where that group holds
+    policies of different recipes (two recipes are not two seeds), or the label alone for a single policy."""
+    if len(all_results) == 1:
+        return {label: [res] for label, res in all_results.items() if demo in res}
+    by_key = {}
     for label, res in all_results.items():
         if demo in res:
-            g.setdefault(res["_meta"].get("group", label) if len(all_results) > 1 else label, []).append(res)
-    return g
+            by_key.setdefault(seed_group_key(label, res), []).append((label, res))
+    n_keys_of_group = {}
+    for group, *_ in by_key:
+        n_keys_of_group[group] = n_keys_of_group.get(group, 0) + 1
+    out = {}
+    for (group, *_), members in by_key.items():
+        name = group
+        if n_keys_of_group[group] > 1:
+            name = members[0][0] if len(members) == 1 else f"{group}, recipe of {members[0][0]}"
+        out[name] = [res for _, res in members]
+    return out
 
 
 def _label(group, members):
