@@ -370,6 +370,23 @@ def test_kl_early_stop_keeps_the_parameters_of_the_last_allowed_step():
     assert 0.0 < moved(ts_s) < moved(ts_f)
 
 
+def test_epochs_after_the_kl_stop_are_skipped_without_changing_the_training(monkeypatch):
+    """The epochs after the KL stop skipped (one cond per epoch) or computed and discarded (selects): the same
+    parameters, optimizer state and SGD step counts, bit for bit, over updates that stop in their first epoch."""
+    cfg = small_cfg("config1", total_env_steps=16 * 8 * 3, num_epochs=3)
+    cfg = dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, target_kl=1e-12))
+    runs = {}
+    for skip in (True, False):
+        monkeypatch.setattr(trainer, "SKIP_STOPPED_EPOCHS", skip)
+        _, ts, hist = trainer.train(cfg, None, progress_line=False)
+        runs[skip] = (ts, hist)
+    (ts_a, h_a), (ts_b, h_b) = runs[True], runs[False]
+    assert [h["sgd_steps"] for h in h_a] == [h["sgd_steps"] for h in h_b] == [1.0] * 3
+    for a, b in zip(jax.tree.leaves((ts_a.params, ts_a.opt_state)), jax.tree.leaves((ts_b.params, ts_b.opt_state))):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert all(np.isfinite(h["total_loss"]) and np.isfinite(h["approx_kl"]) for h in h_a)
+
+
 @pytest.mark.parametrize("name", ["config1", "config2"])
 def test_resume_equals_uninterrupted(tmp_path, name):
     """N + M updates == N updates, checkpoint, resume from disk into a fresh initial state, M updates; for the

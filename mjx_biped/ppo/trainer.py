@@ -252,9 +252,10 @@ def _update_local(program: _Program, ts: TrainState, values=None):
     opt_state = ts.opt_state._replace(hyperparams={**ts.opt_state.hyperparams, "learning_rate": lr})
     batch = loss_lib.Batch(obs=data.obs, raw_action=data.raw_action, log_prob=data.log_prob,
                            advantage=adv, value_target=vs, reset=data.reset)   # [T, n_local]
-    epoch = lambda c, k: _epoch(program, ts.normalizer, batch, carry0, ent, dev, c, k)
+    run_epoch = lambda c, k: _epoch(program, ts.normalizer, batch, carry0, ent, dev, c, k)
     (params, opt_state, stopped), m = jax.lax.scan(
-        epoch, (ts.params, opt_state, jnp.asarray(False)), jax.random.split(k_sgd, p.num_epochs))
+        lambda c, k: _unless_stopped(run_epoch, c, k), (ts.params, opt_state, jnp.asarray(False)),
+        jax.random.split(k_sgd, p.num_epochs))
     normalizer = ts.normalizer
     if p.normalize_observations:
         normalizer = running_statistics.update(ts.normalizer, data.obs, pmap_axis_name=AXIS)
@@ -271,6 +272,22 @@ def _member_env(program: _Program, values):
         return program.env
     return rollout_lib.wrap_for_training(program.raw_env.with_member_values(values), program.episode_length,
                                          program.truncates)
+
+
+# Epochs after the KL early stop are skipped, not computed and discarded (set False to compute them: tests).
+SKIP_STOPPED_EPOCHS = True
+
+
+def _unless_stopped(run_epoch, c, k):
+    """``run_epoch(c, k)``, or, once the KL stop has stopped the update (``c[2]``), ``c`` unchanged with the
+    epoch's metrics zero and ``computed`` 0: one ``lax.cond`` per epoch (a predicate read-back per epoch, not
+    per minibatch). The minibatch steps after the stop inside an epoch still run as selects (``_sgd_step``).
+    The parameters are the same either way; under ``vmap`` (a population) the cond is a select of both."""
+    if not SKIP_STOPPED_EPOCHS:
+        return run_epoch(c, k)
+    m_shape = jax.eval_shape(run_epoch, c, k)[1]
+    skipped = lambda c, k: (c, jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), m_shape))
+    return jax.lax.cond(c[2], skipped, run_epoch, c, k)
 
 
 def _epoch(program: _Program, normalizer, batch, carry0, entropy_coef, dev, c, k):
@@ -324,6 +341,7 @@ def _sgd_step(program: _Program, normalizer, carry, mb, entropy_coef):
     params = jax.tree.map(keep_old, optax.apply_updates(params, updates), params)
     opt_state = jax.tree.map(keep_old, new_opt, opt_state)
     metrics["sgd_steps"] = 1.0 - stop.astype(jnp.float32)
+    metrics["computed"] = jnp.float32(1.0)     # 0 in an epoch skipped after the stop (_unless_stopped)
     return (params, opt_state, stop), metrics
 
 
@@ -334,7 +352,9 @@ def _update_metrics(p, m, stopped, lr, ent, progress1, data, stats, adv) -> dict
     count = psum(stats.count)
     per_ep = lambda s: jnp.where(count > 0, psum(s) / jnp.maximum(count, 1.0), jnp.nan)
     n_steps = jnp.float32(p.unroll_length * p.num_envs)
-    metrics = {k: jnp.mean(v) for k, v in m.items() if k != "sgd_steps"}
+    # losses averaged over the minibatch steps computed (a NaN among them stays NaN: the non-finite guard)
+    w = m["computed"]
+    metrics = {k: jnp.sum(v * w) / jnp.sum(w) for k, v in m.items() if k not in ("sgd_steps", "computed")}
     metrics.update({
         "sgd_steps": jnp.sum(m["sgd_steps"]), "kl_stopped": stopped.astype(jnp.float32),
         "learning_rate": lr, "entropy_coef": ent, "progress": progress1,
