@@ -376,15 +376,27 @@ def test_epochs_after_the_kl_stop_are_skipped_without_changing_the_training(monk
     cfg = small_cfg("config1", total_env_steps=16 * 8 * 3, num_epochs=3)
     cfg = dataclasses.replace(cfg, ppo=dataclasses.replace(cfg.ppo, target_kl=1e-12))
     runs = {}
-    for skip in (True, False):
+    for skip in (True, False):      # devices given: a new build (and trace), not the session's shared one
         monkeypatch.setattr(trainer, "SKIP_STOPPED_EPOCHS", skip)
-        _, ts, hist = trainer.train(cfg, None, progress_line=False)
+        _, ts, hist = trainer.train(cfg, None, progress_line=False, trainer=trainer.build(cfg, devices=jax.devices()))
         runs[skip] = (ts, hist)
     (ts_a, h_a), (ts_b, h_b) = runs[True], runs[False]
     assert [h["sgd_steps"] for h in h_a] == [h["sgd_steps"] for h in h_b] == [1.0] * 3
     for a, b in zip(jax.tree.leaves((ts_a.params, ts_a.opt_state)), jax.tree.leaves((ts_b.params, ts_b.opt_state))):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     assert all(np.isfinite(h["total_loss"]) and np.isfinite(h["approx_kl"]) for h in h_a)
+    # a population: epochs are skipped once every member has stopped; the same states as computing them
+    pop = {}
+    for skip in (True, False):
+        monkeypatch.setattr(trainer, "SKIP_STOPPED_EPOCHS", skip)
+        _, ts, hist = trainer.train(cfg, None, progress_line=False, trainer=trainer.build(cfg, devices=jax.devices(), members=2),
+                                    seeds=(0, 1))
+        pop[skip] = ts
+    for a, b in zip(jax.tree.leaves((pop[True].params, pop[True].opt_state)),
+                    jax.tree.leaves((pop[False].params, pop[False].opt_state))):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    for a, b in zip(jax.tree.leaves(trainer.member(pop[True], 0).params), jax.tree.leaves(ts_a.params)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=2e-4, atol=2e-5)   # member 0 = seed 0's run
 
 
 @pytest.mark.parametrize("name", ["config1", "config2"])

@@ -52,6 +52,7 @@ from mjx_biped.ppo.networks import ActorCritic, make_actor_critic
 from mjx_biped.ppo.time_budget import TimeBudget
 
 AXIS = "d"
+MEMBERS = "members"       # the vmapped member axis of a population's update
 
 
 @flax.struct.dataclass
@@ -143,7 +144,7 @@ def build(cfg: TrainConfig, devices=None, env=None, members: int = 1, varying=()
     spec = _specs(members > 1)
     program = _Program(p=p, raw_env=raw_env, env=env_w, episode_length=episode_length, truncates=truncates,
                        nets=nets, optimizer=optimizer, obs_size=obs_size, n_local=p.num_envs // D,
-                       mb_local=p.minibatch_size // D)
+                       mb_local=p.minibatch_size // D, population=members > 1)
     init_fn = _make_init_fn(program, mesh, spec, members)
     update_fn = _make_update_fn(program, mesh, spec, members)
     return Trainer(cfg, env_w, raw_env, nets, optimizer, mesh, spec, init_fn, update_fn, int(members), varying)
@@ -163,6 +164,7 @@ class _Program:
     obs_size: int
     n_local: int              # environments per device
     mb_local: int             # samples per device in a minibatch
+    population: bool = False  # the update is vmapped over members (axis MEMBERS)
 
     @property
     def n_minibatches(self) -> int:
@@ -192,7 +194,7 @@ def _make_update_fn(program: _Program, mesh: Mesh, spec: TrainState, members: in
     metrics [M])."""
     guarded = lambda ts, values=None, active=True: _guarded_update(program, ts, values, active)
     if members > 1:
-        step_fn, in_specs = jax.vmap(guarded), (spec, P(), P())
+        step_fn, in_specs = jax.vmap(guarded, axis_name=MEMBERS), (spec, P(), P())
     else:
         step_fn, in_specs = (lambda ts: guarded(ts)), (spec,)
     return jax.jit(jax.shard_map(step_fn, mesh=mesh, in_specs=in_specs, out_specs=(spec, P()), check_vma=False),
@@ -254,7 +256,7 @@ def _update_local(program: _Program, ts: TrainState, values=None):
                            advantage=adv, value_target=vs, reset=data.reset)   # [T, n_local]
     run_epoch = lambda c, k: _epoch(program, ts.normalizer, batch, carry0, ent, dev, c, k)
     (params, opt_state, stopped), m = jax.lax.scan(
-        lambda c, k: _unless_stopped(run_epoch, c, k), (ts.params, opt_state, jnp.asarray(False)),
+        lambda c, k: _unless_stopped(run_epoch, c, k, program.population), (ts.params, opt_state, jnp.asarray(False)),
         jax.random.split(k_sgd, p.num_epochs))
     normalizer = ts.normalizer
     if p.normalize_observations:
@@ -278,16 +280,25 @@ def _member_env(program: _Program, values):
 SKIP_STOPPED_EPOCHS = True
 
 
-def _unless_stopped(run_epoch, c, k):
+def _unless_stopped(run_epoch, c, k, population=False):
     """``run_epoch(c, k)``, or, once the KL stop has stopped the update (``c[2]``), ``c`` unchanged with the
     epoch's metrics zero and ``computed`` 0: one ``lax.cond`` per epoch (a predicate read-back per epoch, not
-    per minibatch). The minibatch steps after the stop inside an epoch still run as selects (``_sgd_step``).
-    The parameters are the same either way; under ``vmap`` (a population) the cond is a select of both."""
+    per minibatch). The minibatch steps after the stop inside an epoch still run as selects (``_sgd_step``),
+    and so do a population's epochs until every member has stopped (the predicate is their minimum over the
+    member axis: a cond on a per-member flag would be a select of both branches). The parameters are the
+    same either way."""
     if not SKIP_STOPPED_EPOCHS:
         return run_epoch(c, k)
-    m_shape = jax.eval_shape(run_epoch, c, k)[1]
+    stopped = c[2]
+    if population:
+        stopped = jax.lax.pmin(stopped.astype(jnp.int32), MEMBERS) > 0
+
+    def run(c, k):      # a member stopped before this epoch (population) does not count its steps
+        c_new, m = run_epoch(c, k)
+        return c_new, {**m, "computed": m["computed"] * (1.0 - c[2].astype(jnp.float32))}
+    m_shape = jax.eval_shape(run, c, k)[1]
     skipped = lambda c, k: (c, jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), m_shape))
-    return jax.lax.cond(c[2], skipped, run_epoch, c, k)
+    return jax.lax.cond(stopped, skipped, run, c, k)
 
 
 def _epoch(program: _Program, normalizer, batch, carry0, entropy_coef, dev, c, k):
@@ -341,7 +352,7 @@ def _sgd_step(program: _Program, normalizer, carry, mb, entropy_coef):
     params = jax.tree.map(keep_old, optax.apply_updates(params, updates), params)
     opt_state = jax.tree.map(keep_old, new_opt, opt_state)
     metrics["sgd_steps"] = 1.0 - stop.astype(jnp.float32)
-    metrics["computed"] = jnp.float32(1.0)     # 0 in an epoch skipped after the stop (_unless_stopped)
+    metrics["computed"] = jnp.ones((), jnp.float32)   # 0 in an epoch after the stop (_unless_stopped)
     return (params, opt_state, stop), metrics
 
 
