@@ -7,7 +7,9 @@ in which one foot's centre of mass is >= 2 cm above the other's (that foot is "s
 kinematics the swing foot's clearance with its ankle set to the reference angle, and prints per swing step
 (means): the ankle's deviation from the reference (deg, + dorsiflexed), the contact term's swing-clearance part
 with the policy's ankle minus with the reference ankle (what the deviation earns), and the ankle position
-imitation term's loss (what it costs). The terms are the environment's (``mjx_biped.env.rewards``), with the
+imitation term's loss (what it costs); then the swing foot's height (centre of mass) above the stance foot's,
+the policy's and that of the same pose with all six leg joints at the reference angles (mean and 90th
+percentile over the swing steps): whether the policy lifts its swing foot less than the reference would. The terms are the environment's (``mjx_biped.env.rewards``), with the
 weights of the policy's training configuration.
 """
 
@@ -82,8 +84,12 @@ def main(argv=None):
             at_ref[model_lib.QPOS_JOINTS.start + j] = q_ref[j - 1]
             err_at_ref = err.copy()
             err_at_ref[j - 1] = 0.0
+            legs_at_ref = qpos.copy()
+            legs_at_ref[model_lib.QPOS_JOINTS.start + 1:model_lib.QPOS_JOINTS.stop] = q_ref
+            c_ref = clearance_m(legs_at_ref)
             rows.append((-np.degrees(err[j - 1]), swing_part(c[foot]) - swing_part(clearance_m(at_ref)[foot]),
-                         ankle_term(err[2], err[5]) - ankle_term(err_at_ref[2], err_at_ref[5])))
+                         ankle_term(err[2], err[5]) - ankle_term(err_at_ref[2], err_at_ref[5]),
+                         c[foot] - c[1 - foot], c_ref[foot] - c_ref[1 - foot]))
     if not rows:
         raise SystemExit(f"no swing step found in {args.steps} steps: the policy did not walk")
     r = np.array(rows)
@@ -91,6 +97,9 @@ def main(argv=None):
     print(f"  swing ankle minus reference: {r[:, 0].mean():+.1f} deg (mean), {np.abs(r[:, 0]).mean():.1f} deg (mean abs)")
     print(f"  swing-clearance reward earned by the deviation: {r[:, 1].mean():+.4f} per step")
     print(f"  ankle position term lost to it:                 {r[:, 2].mean():+.4f} per step")
+    cm = lambda x: f"{100 * x.mean():.1f} cm (mean), {100 * np.percentile(x, 90):.1f} cm (90th percentile)"
+    print(f"  swing foot above the stance foot, policy:        {cm(r[:, 3])}")
+    print(f"  the same with the leg joints at the reference:   {cm(r[:, 4])}")
 
 
 if __name__ == "__main__":
