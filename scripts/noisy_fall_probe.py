@@ -1,0 +1,104 @@
+"""How do policies fall on the noisy planes? Termination cause, time and place, and the gait before it.
+
+    python scripts/noisy_fall_probe.py CKPT [CKPT ...] [--plane NP0] [--resolution-m 0.5] [--amplitude-m 0.07]
+                                       [--speeds-mps 0.8 1.2 1.6] [--trials 4] [--duration-s 20]
+
+Rolls each policy (deterministic) on one noisy plane of the Table-1 grid (the evaluation's environment: the
+per-sphere ground planes) at each commanded speed, ``--trials`` episodes each (different RSI phases), and prints
+per policy: the fraction that fell before 10 m; per fall, which termination criterion fired (|pitch| above its
+limit, torso too low or too high above the terrain under it; ``mjx_biped.env.rewards.terminated``) and where;
+and, over the steps before the falls and over all steps, the mean stance-knee angle and torso pitch (deg; knee
+flexion -, pitch + = leaning back), to set the falls beside the gait. A diagnostic, not a test.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjx_biped import model as model_lib, terrain as terrain_lib
+from mjx_biped.env.biped import BipedEnv
+from mjx_biped.eval import demos as demos_lib, policy as pol_lib, suite
+from mjx_biped.ppo import rollout as rollout_lib
+
+GOAL_M = 10.0
+KNEES = (2, 5)          # right / left knee among the seven joints of model.JOINT_NAMES
+
+
+def rollout(policy, env, speeds, terrain_id, amplitude_m, n_steps, seed=0):
+    """Per step [n_steps, B]: x, height, pitch, terminated, knee angles [.., 2], foot forces [.., 2]."""
+    B = len(speeds)
+    keys = jax.random.split(jax.random.PRNGKey(seed), B)
+    state = jax.vmap(lambda k, s: env.reset(k, speed_mps=s, terrain_id=terrain_id,
+                                            terrain_amplitude_m=amplitude_m))(keys, jnp.asarray(speeds))
+    act = policy.act_fn()
+
+    @jax.jit
+    def run(state, carry):
+        def body(sc, _):
+            st, c = sc
+            c, a = act(policy.normalizer, policy.params, c, st, jnp.zeros(B))
+            nst = jax.vmap(env.step)(st, a)
+            nst = rollout_lib.tree_where(st.done, st, nst)            # a finished trial stays as it ended
+            q = nst.pipeline_state.qpos[:, model_lib.QPOS_JOINTS]
+            m = nst.metrics
+            out = (m["x_m"], m["height_m"], m["pitch_rad"], m["terminated"], q[:, list(KNEES)],
+                   jnp.stack([m["force_right_n"], m["force_left_n"]], -1))
+            return (nst, c), out
+        return jax.lax.scan(body, (state, carry), None, length=n_steps)[1]
+    return [np.asarray(x) for x in run(state, policy.nets.initial_carry(B))]
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("checkpoints", nargs="+")
+    ap.add_argument("--plane", default="NP0")
+    ap.add_argument("--resolution-m", type=float, default=0.5)
+    ap.add_argument("--amplitude-m", type=float, default=0.07)
+    ap.add_argument("--speeds-mps", type=float, nargs="+", default=[0.8, 1.2, 1.6])
+    ap.add_argument("--trials", type=int, default=4)
+    ap.add_argument("--duration-s", type=float, default=20.0)
+    args = ap.parse_args(argv)
+    speeds = np.repeat(np.asarray(args.speeds_mps, np.float32), args.trials)
+    tid = terrain_lib.terrain_id(args.plane, args.resolution_m)
+    noisy_demo = [d for d in demos_lib.make_demos(("noisy",)) if d.name == "noisy"]
+    for ckpt in args.checkpoints:
+        pol = pol_lib.load(ckpt)
+        cfg = suite.env_config_for(pol, "noisy", noisy_demo)
+        env = BipedEnv(cfg)
+        n = int(round(args.duration_s / env.dt))
+        x, h, pitch, term, knee, force = rollout(pol, env, speeds, tid, args.amplitude_m, n)
+        rc = cfg.reward
+        lo, hi = rc.terminate_height_range_m
+        fell_at = np.where(term.any(0), term.argmax(0), -1)
+        reached = (x >= GOAL_M).any(0) & ((fell_at < 0) | (np.argmax(x >= GOAL_M, 0) < fell_at))
+        print(f"{pol.label}: {args.plane} gamma {args.resolution_m} m, amplitude {100 * args.amplitude_m:.0f} cm, "
+              f"{len(speeds)} trials")
+        causes = {"pitch": 0, "low": 0, "high": 0}
+        for i in np.flatnonzero((fell_at >= 0) & ~reached):
+            t = fell_at[i]
+            causes["pitch" if abs(pitch[t, i]) > rc.terminate_pitch_rad else "low" if h[t, i] < lo else "high"] += 1
+        fell = (fell_at >= 0) & ~reached
+        print(f"  reached 10 m {reached.mean():.2f}; fell {fell.mean():.2f} ({causes}); "
+              f"fall x mean {x[fell_at[fell], np.flatnonzero(fell)].mean() if fell.any() else float('nan'):.2f} m, "
+              f"fall pitch mean {np.degrees(pitch[fell_at[fell], np.flatnonzero(fell)]).mean() if fell.any() else float('nan'):+.1f} deg")
+        alive = np.arange(n)[:, None] < np.where(fell_at >= 0, fell_at, n)[None, :]
+        stance = force > 1.0                                           # [n, B, 2]: the foot carries load
+        knee_deg = np.degrees(knee)
+        stance_knee = np.where(stance & alive[..., None], knee_deg, np.nan)
+        before = np.zeros_like(alive)
+        for i in np.flatnonzero(fell):
+            before[max(0, fell_at[i] - 50):fell_at[i], i] = True
+        print(f"  stance knee mean {np.nanmean(stance_knee):+.1f} deg, torso pitch mean "
+              f"{np.degrees(pitch[alive]).mean():+.1f} deg (all steps alive); in the 0.5 s before a fall: stance knee "
+              f"{np.nanmean(np.where(before[..., None] & stance, knee_deg, np.nan)) if fell.any() else float('nan'):+.1f}"
+              f" deg, pitch {np.degrees(pitch[before]).mean() if fell.any() else float('nan'):+.1f} deg")
+        by_speed = [f"{s:.1f}: {fell[speeds == s].mean():.2f}" for s in args.speeds_mps]
+        print(f"  fell by speed (m/s: fraction): {', '.join(by_speed)}")
+
+
+if __name__ == "__main__":
+    main()
