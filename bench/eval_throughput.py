@@ -115,14 +115,13 @@ def time_many_policies(ev, pol, args, policy_lib, t_cold=None, t_warm=None):
     many = ev.evaluate_many(pols)
     many_warm = time.perf_counter() - t
     print(f"{N} policies as one batch, warm pass: {many_warm:.1f} s", flush=True)
-    if t_warm is not None:
-        print(f"{'':24} {'one policy':>12} {f'{N} as one batch':>16}")
-        print(f"{'cold s':24} {t_cold:12.1f} {many_cold:16.1f}")
-        print(f"{'warm s':24} {t_warm:12.1f} {many_warm:16.1f}")
     for name, pool in many[0]["_meta"]["pools"].items():
         print(f"  pool {name}: {pool['trials']} trials, batches {'>'.join(str(b) for b in pool['batches'])}, "
               f"{pool['wall_s']:.1f} s warm")
     if t_warm is not None:
+        print(f"{'':24} {'one policy':>12} {f'{N} as one batch':>16}")
+        print(f"{'cold s':24} {t_cold:12.1f} {many_cold:16.1f}")
+        print(f"{'warm s':24} {t_warm:12.1f} {many_warm:16.1f}")
         print(f"{N} policies' grids in {many_warm / t_warm:.2f} x one policy's warm time, {many_cold / t_cold:.2f} x "
               f"its cold time ({N * t_warm / many_warm:.2f} x the policies per second warm)")
 

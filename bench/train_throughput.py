@@ -106,9 +106,12 @@ def main(argv=None):
                                   minibatch_size=args.minibatch_size, num_epochs=args.epochs,
                                   total_env_steps=args.total_steps).items() if v is not None}
     env_over = dict(configs.parse_env_override(x) for x in args.env_override)
-    cfg = configs.make_config(args.config, preset=args.preset, env=args.env, checkpoint_every_updates=0,
-                              log_every_updates=10**9, ppo_overrides=over, env_overrides=env_over)
-    cfg = configs.cpu_safe_cholesky(cfg, jax.default_backend(), len(jax.devices()))
+
+    def bench_config(name, log=print):     # no checkpoints or logs; the CPU Cholesky guard as in train.py
+        return configs.cpu_safe_cholesky(configs.make_config(
+            name, preset=args.preset, env=args.env, checkpoint_every_updates=0, log_every_updates=10**9,
+            ppo_overrides=over, env_overrides=env_over), jax.default_backend(), len(jax.devices()), log=log)
+    cfg = bench_config(args.config)
     configs.validate(cfg, len(jax.devices()))
     dev = jax.devices()[0]
     print(f"device: {dev.device_kind} x {len(jax.devices())} ({jax.default_backend()}), jax {jax.__version__}")
@@ -150,10 +153,8 @@ def main(argv=None):
                ratio=rate_train / env_r["steps_per_s"])
     if args.population > 1:
         names = args.population_configs or [cfg.name]
-        members = [dataclasses.replace(configs.cpu_safe_cholesky(configs.make_config(
-            names[i % len(names)], preset=args.preset, env=args.env, checkpoint_every_updates=0,
-            log_every_updates=10**9, ppo_overrides=over, env_overrides=env_over), jax.default_backend(),
-            len(jax.devices()), log=lambda _: None), seed=i // len(names)) for i in range(args.population)]
+        members = [dataclasses.replace(bench_config(names[i % len(names)], log=lambda _: None), seed=i // len(names))
+                   for i in range(args.population)]
         res["population"] = population_run(members, train_wall, res)
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=2))

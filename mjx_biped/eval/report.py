@@ -16,6 +16,7 @@ over the cycles of the trials).
 
 from __future__ import annotations
 
+import collections
 import csv
 import json
 import math
@@ -261,9 +262,7 @@ def _groups(all_results, demo):
     for label, res in all_results.items():
         if demo in res:
             by_key.setdefault(seed_group_key(label, res), []).append((label, res))
-    n_keys_of_group = {}
-    for group, *_ in by_key:
-        n_keys_of_group[group] = n_keys_of_group.get(group, 0) + 1
+    n_keys_of_group = collections.Counter(group for group, *_ in by_key)
     out = {}
     for (group, *_), members in by_key.items():
         name = group
