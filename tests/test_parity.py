@@ -252,3 +252,62 @@ def test_env_mirror_reproduces_the_environment_step():
     assert a.obs.shape == b.obs.shape == (20, 55)
     assert np.abs(a.obs - b.obs).max() < 1e-3
     assert np.abs(a.traj.qpos - b.traj.qpos).max() < 1e-3
+
+
+def test_noisy_height_field_is_the_profile_polyline():
+    """PyBullet's height field for a noisy plane lies where ``terrain.ground_height`` says: vertical rays at
+    random x hit the profile's linear interpolation (float64 in both: 1e-6 m allowed, measured ~1e-8), and a
+    wrong x origin (one sample = 5 cm along a 7 cm-amplitude profile) or height centring would be cm off."""
+    from mjx_biped import terrain as terrain_lib
+    prof = terrain_lib.noisy_plane_profile(0, 0.5, 0.07)
+    xs = np.random.default_rng(0).uniform(terrain_lib.X_START_M + 0.01, 40.0, 100)
+    with BulletBiped("world", ground_profile_m=prof) as b:
+        z = np.array([b.ground_height(x) for x in xs])
+    assert np.abs(z - np.interp(xs, terrain_lib.GRID_X_M, prof)).max() < 1e-6
+    with pytest.raises(ValueError, match="ground_profile_m has shape"):
+        BulletBiped("world", ground_profile_m=prof[:10])
+    with pytest.raises(ValueError, match="must be 0"):
+        BulletBiped("world", ramp_rad=0.1, ground_profile_m=prof)
+
+
+def test_height_field_contact_where_free_fall_says():
+    """The robot dropped without torques onto a height field that is a raised 5 deg slope (the profile
+    0.03 m + x tan 5 deg) touches down when free fall onto that plane says, within 2 ms as on the ramp
+    above: the contact surface, not only the ray-cast one, is where the profile puts it."""
+    from mjx_biped import terrain as terrain_lib
+    ramp = np.deg2rad(5.0)
+    prof = 0.03 + terrain_lib.GRID_X_M * np.tan(ramp)
+    m = model_lib.load_model("world")
+    q0 = np.zeros(m.nq)
+    q0[model_lib.ROOT_Z] = 1.18 + 0.10
+    d = mujoco.MjData(m)
+    d.qpos[:] = q0
+    mujoco.mj_kinematics(m, d)
+    sph = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, g) for side in model_lib.FOOT_CONTACT_GEOMS for g in side]
+    c = d.geom_xpos[sph]
+    drop = np.min(c[:, 2] - 0.03 - c[:, 0] * np.tan(ramp) - model_lib.CONTACT_SPHERE_RADIUS_M / np.cos(ramp))
+    with BulletBiped("world", mj_model=m, ground_profile_m=prof) as bb:
+        tr = compare.run_open_loop(bb, q0, np.zeros(m.nv), np.zeros((250, m.nu)), "bullet")
+    t_touch = tr.time_s[np.flatnonzero(tr.foot_force_n.sum(1) > 0.0)[0]]
+    assert abs(t_touch - np.sqrt(2 * drop / 9.81)) <= 2e-3
+
+
+def test_noisy_transfer_scores_like_the_evaluation():
+    """One episode's noisy-plane scores by hand: 10 m before any fall succeeds (range capped at 10 m); a
+    fall at 3 m scores range 3 m; reaching 10 m on the step that terminates is not a success."""
+    from types import SimpleNamespace
+
+    from mjx_biped.parity import transfer
+
+    def ep(x, term_step):
+        qpos = np.zeros((len(x), 9))
+        qpos[:, 0] = x
+        return SimpleNamespace(traj=SimpleNamespace(qpos=qpos), terminated_step=term_step)
+    st = SimpleNamespace(pipeline_state=SimpleNamespace(qpos=np.zeros(9) + 0.5))
+    n, dt = 2000, 0.01
+    walk = transfer._noisy_result(ep(0.5 + 0.1 * np.arange(1, 106), None), st, n, dt)
+    assert walk["success"] and walk["range_m"] == 10.0 and walk["survived_s"] == pytest.approx(1.05)
+    fall = transfer._noisy_result(ep(0.5 + 0.1 * np.arange(1, 31), 29), st, n, dt)
+    assert not fall["success"] and fall["range_m"] == pytest.approx(3.0)
+    late = transfer._noisy_result(ep(0.5 + 0.1 * np.arange(1, 101), 99), st, n, dt)
+    assert not late["success"] and late["range_m"] == pytest.approx(10.0)

@@ -31,7 +31,16 @@ def main(argv=None) -> int:
     ap.add_argument("--transfer-episode-s", type=float, default=10.0)
     ap.add_argument("--transfer-speeds", type=float, nargs="+", default=[0.5, 1.0, 1.5], metavar="MPS")
     ap.add_argument("--transfer-ramps", type=float, nargs="+", default=[-5.0, 0.0, 5.0], metavar="DEG")
+    ap.add_argument("--transfer-noisy", action="store_true",
+                    help="also run the noisy-plane transfer grid (the evaluation's noisy ground in MJX vs a PyBullet "
+                         "height field of the same profile); needs --policy")
+    ap.add_argument("--noisy-planes", nargs="+", default=["NP0", "NP1"], metavar="NAME")
+    ap.add_argument("--noisy-resolutions", type=float, nargs="+", default=[0.5, 1.0], metavar="M")
+    ap.add_argument("--noisy-amplitudes", type=float, nargs="+", default=[0.02, 0.04, 0.07, 0.10], metavar="M")
+    ap.add_argument("--noisy-speeds", type=float, nargs="+", default=[0.8, 1.2, 1.6], metavar="MPS")
     args = ap.parse_args(argv)
+    if args.transfer_noisy and args.policy is None:
+        ap.error("--transfer-noisy needs --policy CHECKPOINT (the scripted ReferencePD falls at once)")
     from mjx_biped.parity.run import run_all
     t0 = time.perf_counter()
     sweep = () if args.solref_sweep is None else (tuple(args.solref_sweep) or (0.005, 0.01, 0.02))
@@ -55,6 +64,19 @@ def main(argv=None) -> int:
         (Path(args.out) / "transfer.json").write_text(json.dumps({"policy": label, "rows": rows}, indent=1))
         print(f"policy transfer, {label}:")
         print(transfer.table(rows))
+    if args.transfer_noisy:
+        import json
+        from pathlib import Path
+
+        from mjx_biped.eval import policy as eval_policy
+        from mjx_biped.parity import transfer
+        pol = eval_policy.untrained("config1") if args.policy == "untrained" else eval_policy.load(args.policy)
+        rows = transfer.noisy_transfer_grid(transfer.noisy_env_for(pol), transfer.CheckpointPolicy(pol),
+                                            args.noisy_planes, args.noisy_resolutions, args.noisy_amplitudes,
+                                            args.noisy_speeds, trials=args.transfer_trials)
+        (Path(args.out) / "transfer_noisy.json").write_text(json.dumps({"policy": pol.label, "rows": rows}, indent=1))
+        print(f"noisy-plane transfer, {pol.label}:")
+        print(transfer.noisy_table(rows))
     print(f"wrote {args.out}/summary.json and plots in {time.perf_counter() - t0:.1f} s")
     return 0
 

@@ -15,7 +15,10 @@ Set-up choices (each one makes Bullet integrate the same equations as MuJoCo whe
     (translating, non-rotating) root chain, i.e. on the torso relative to the world, the same generalised
     force as MuJoCo's actuator on its root hinge; "none": that joint is left passive.
   * ground: a static plane through the origin, lateral friction 1.0 (Bullet multiplies frictions: foot
-    0.65 x 1.0), tilted about y like ``terrain.floor_quat`` for a ramp.
+    0.65 x 1.0), tilted about y like ``terrain.floor_quat`` for a ramp; or, for a noisy plane
+    (``ground_profile_m``: heights on ``terrain.GRID_X_M``), a PyBullet height field whose rows run along x
+    at ``terrain.DX_M`` and which is constant across y: its surface is the profile's polyline, the ground
+    ``terrain.ground_height`` describes and the environment's per-sphere planes follow.
 What is not the same, and is measured by ``compare``: the contact model (Bullet's rigid contacts solved
 as an LCP with position-error correction vs MuJoCo's soft convex contacts), the joint-limit model (rigid
 vs soft), and the solvers. PyBullet's solver settings stay at its defaults (as the authors ran it).
@@ -31,11 +34,12 @@ import numpy as np
 import pybullet
 from pybullet_utils import bullet_client
 
-from mjx_biped import model as model_lib
+from mjx_biped import model as model_lib, terrain as terrain_lib
 from mjx_biped.parity.urdf import urdf_from_model
 
 GROUND_FRICTION = 1.0
 _MAX_JOINT_VELOCITY = 1.0e4   # rad/s; PyBullet's default clamp is 100
+_HFIELD_HALF_WIDTH_M = 0.5    # the noisy ground's height field spans |y| <= this (the feet are within 0.2 m)
 
 
 def ramp_quat_xyzw(ramp_rad: float) -> tuple[float, float, float, float]:
@@ -65,9 +69,11 @@ class BulletBiped:
     """The biped in a private PyBullet DIRECT server. ``step(tau)`` advances one timestep (1 ms)."""
 
     def __init__(self, torso_actuation: str = "world", ramp_rad: float = 0.0, mj_model: mujoco.MjModel | None = None,
-                 solver_iterations: int | None = None):
+                 solver_iterations: int | None = None, ground_profile_m=None):
         """``mj_model``: the compiled model to mirror (default: ``model.load_model(torso_actuation)``); any
-        variant whose actuators are joint motors works (e.g. ``scenarios.fixed_root_model``)."""
+        variant whose actuators are joint motors works (e.g. ``scenarios.fixed_root_model``).
+        ``ground_profile_m``: a noisy plane's heights ``[terrain.N_SAMPLES]`` (m) on ``terrain.GRID_X_M``
+        (e.g. ``BipedEnv.terrain_profile``) instead of the plane; ``ramp_rad`` must then be 0."""
         self.mj_model = m = model_lib.load_model(torso_actuation) if mj_model is None else mj_model
         self.torso_actuation = torso_actuation
         self.dt_s = float(m.opt.timestep)
@@ -103,11 +109,40 @@ class BulletBiped:
                              spinningFriction=0.0, restitution=0.0)
         p.setJointMotorControlArray(self.robot, self.joint_ids, p.VELOCITY_CONTROL,
                                     targetVelocities=[0.0] * len(self.joint_ids), forces=[0.0] * len(self.joint_ids))
-        plane = p.createCollisionShape(p.GEOM_PLANE)
-        self.ground = p.createMultiBody(0, plane, baseOrientation=ramp_quat_xyzw(ramp_rad))
+        if ground_profile_m is None:
+            plane = p.createCollisionShape(p.GEOM_PLANE)
+            self.ground = p.createMultiBody(0, plane, baseOrientation=ramp_quat_xyzw(ramp_rad))
+        else:
+            if ramp_rad != 0.0:
+                raise ValueError(f"ramp_rad {ramp_rad} must be 0 with a ground_profile_m (noisy plane)")
+            self.ground = self._height_field(np.asarray(ground_profile_m, float))
         p.changeDynamics(self.ground, -1, lateralFriction=GROUND_FRICTION, restitution=0.0,
                          rollingFriction=0.0, spinningFriction=0.0)
         self.time_s = 0.0
+
+    def _height_field(self, profile_m: np.ndarray) -> int:
+        """A static height-field body whose surface is ``z = profile(x)`` (linear between samples) for
+        |y| <= ``_HFIELD_HALF_WIDTH_M``. PyBullet lays row i of the data at local
+        x = (i - (rows - 1) / 2) dx and centres the heights on (min + max) / 2, so the body is placed at
+        the grid's centre x and that mid height."""
+        if profile_m.shape != (terrain_lib.N_SAMPLES,) or not np.all(np.isfinite(profile_m)):
+            raise ValueError(f"ground_profile_m has shape {profile_m.shape} (or non-finite values), expected "
+                             f"finite heights [{terrain_lib.N_SAMPLES}] on terrain.GRID_X_M")
+        rows, cols = terrain_lib.N_SAMPLES, 3
+        data = np.tile(profile_m, cols)                       # index i + j * rows: i along x, j along y
+        shape = self.p.createCollisionShape(
+            self.p.GEOM_HEIGHTFIELD, meshScale=[terrain_lib.DX_M, _HFIELD_HALF_WIDTH_M, 1.0],
+            heightfieldData=data.tolist(), numHeightfieldRows=rows, numHeightfieldColumns=cols)
+        centre_x = terrain_lib.X_START_M + 0.5 * (rows - 1) * terrain_lib.DX_M
+        centre_z = 0.5 * (profile_m.min() + profile_m.max())
+        return self.p.createMultiBody(0, shape, basePosition=[centre_x, 0.0, centre_z])
+
+    def ground_height(self, x_m: float) -> float:
+        """The ground's z (m) under ``x_m`` at y = 0, by a vertical ray (the surface Bullet collides with)."""
+        hit = self.p.rayTest([float(x_m), 0.0, 10.0], [float(x_m), 0.0, -10.0])[0]
+        if hit[0] != self.ground:
+            raise ValueError(f"no ground under x = {x_m} m")
+        return float(hit[3][2])
 
     # ------------------------------------------------------------------ state
     def set_state(self, qpos, qvel=None) -> None:

@@ -141,8 +141,14 @@ def _episode(name, dt, qs, vs, fs, ts, obs, acts, term) -> EnvEpisode:
     return EnvEpisode(tr, np.asarray(obs), np.asarray(acts), term)
 
 
-def run_twin_episode(env, sim, reset_state, policy, n_steps: int, name: str, stop_on_termination: bool = True):
-    """The policy on a twin through ``EnvMirror`` from the env's ``reset_state``."""
+def _goal_reached(reset_state, qpos, goal_m) -> bool:
+    return goal_m is not None and float(qpos[model_lib.ROOT_X] - reset_state.pipeline_state.qpos[model_lib.ROOT_X]) >= goal_m
+
+
+def run_twin_episode(env, sim, reset_state, policy, n_steps: int, name: str, stop_on_termination: bool = True,
+                     goal_m: float | None = None):
+    """The policy on a twin through ``EnvMirror`` from the env's ``reset_state``. ``goal_m``: also stop once
+    the torso has travelled that far in x (after the step's termination check)."""
     mirror = EnvMirror(env, sim)
     obs = mirror.reset(reset_state)
     qs, vs, fs, ts, os_, acts, term = [], [], [], [], [], [], None
@@ -155,11 +161,15 @@ def run_twin_episode(env, sim, reset_state, policy, n_steps: int, name: str, sto
             term = k
             if stop_on_termination:
                 break
+        if _goal_reached(reset_state, q, goal_m):
+            break
     return _episode(name, env.config.ctrl_dt_s, qs, vs, fs, ts, os_, acts, term)
 
 
-def run_mjx_episode(env, reset_state, policy, n_steps: int, stop_on_termination: bool = True, step_fn=None):
-    """The policy on the MJX environment itself (``env.step``, jitted once unless ``step_fn`` is given)."""
+def run_mjx_episode(env, reset_state, policy, n_steps: int, stop_on_termination: bool = True, step_fn=None,
+                    goal_m: float | None = None):
+    """The policy on the MJX environment itself (``env.step``, jitted once unless ``step_fn`` is given);
+    ``goal_m`` as in ``run_twin_episode``."""
     import jax
     step = jax.jit(env.step) if step_fn is None else step_fn
     s = reset_state
@@ -177,4 +187,6 @@ def run_mjx_episode(env, reset_state, policy, n_steps: int, stop_on_termination:
             term = k
             if stop_on_termination:
                 break
+        if _goal_reached(reset_state, ps.qpos, goal_m):
+            break
     return _episode("mjx", env.config.ctrl_dt_s, qs, vs, fs, ts, os_, acts, term)

@@ -1,4 +1,5 @@
-"""Policy transfer grid: one policy on flat ground and ramps, in MJX (the environment) and in PyBullet.
+"""Policy transfer grids: one policy on flat ground and ramps, or on the noisy planes, in MJX (the
+environment) and in PyBullet.
 
 For every (commanded speed, ramp angle, trial): an episode of ``episode_s`` from the environment's reset
 (RSI phase drawn from the trial's key, the same start state in both simulators); ``success`` = no
@@ -9,12 +10,20 @@ policies); ``CheckpointPolicy`` wraps the eval suite's ``eval.policy.Policy``.
 ``python -m mjx_biped.parity --out DIR --transfer --policy CHECKPOINT`` runs it for a trained checkpoint in
 the environment it was trained in (``env_for``); without ``--policy`` it uses the scripted ``ReferencePD``
 (which falls: every entry fails).
+
+Noisy planes (``noisy_transfer_grid``; ``--transfer-noisy``): per (plane, resolution, amplitude, speed,
+trial) an episode of at most the Table-1 time limit (20 s) on the evaluation's noisy environment
+(``noisy_env_for``: per-sphere ground planes) and on PyBullet's height field of the same profile
+(``BulletBiped(ground_profile_m=...)``), scored as the evaluation scores it (``eval.metrics``): success =
+10 m travelled before any termination, range = distance travelled up to the fall, capped at 10 m.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from mjx_biped import terrain as terrain_lib
+from mjx_biped.eval import metrics
 from mjx_biped.parity import envloop
 from mjx_biped.parity.bullet import BulletBiped
 
@@ -50,6 +59,76 @@ def transfer_grid(env, policy, speeds_mps, ramps_deg, trials: int = 1, episode_s
                     rows.append({"speed_mps": float(v), "ramp_deg": float(ramp), "trial": trial, "sim": sim,
                                  **_episode_result(ep, v, env.config.ctrl_dt_s, n)})
     return rows
+
+
+def noisy_transfer_grid(env, policy, planes, resolutions_m, amplitudes_m, speeds_mps, trials: int = 1,
+                        seed: int = 0) -> list:
+    """Rows {plane, resolution_m, amplitude_m, speed_mps, trial, sim, success, range_m, survived_s} on the
+    noisy planes (``env``: a noisy-terrain ``BipedEnv``, e.g. ``noisy_env_for``)."""
+    import jax
+
+    if env.config.terrain.kind != "noisy":
+        raise ValueError(f"env has terrain {env.config.terrain.kind!r}, expected 'noisy'")
+    reset, step = jax.jit(env.reset), jax.jit(env.step)
+    dt = env.config.ctrl_dt_s
+    n = int(round(metrics.TIME_LIMIT_S / dt))
+    rows = []
+    for plane in planes:
+        for res in resolutions_m:
+            tid = terrain_lib.terrain_id(plane, float(res))
+            for amp in amplitudes_m:
+                for v in speeds_mps:
+                    for trial in range(trials):
+                        st = reset(jax.random.PRNGKey(seed + trial), speed_mps=v, terrain_id=tid,
+                                   terrain_amplitude_m=float(amp))
+                        profile = np.asarray(env.terrain_profile(st.info), float)
+                        for sim in ("mjx", "bullet"):
+                            if hasattr(policy, "reset"):
+                                policy.reset()
+                            if sim == "mjx":
+                                ep = envloop.run_mjx_episode(env, st, policy, n, step_fn=step, goal_m=metrics.GOAL_M)
+                            else:
+                                with BulletBiped(env.config.torso_actuation, ground_profile_m=profile) as b:
+                                    ep = envloop.run_twin_episode(env, b, st, policy, n, "bullet",
+                                                                  goal_m=metrics.GOAL_M)
+                            rows.append({"plane": str(plane), "resolution_m": float(res), "amplitude_m": float(amp),
+                                         "speed_mps": float(v), "trial": trial, "sim": sim,
+                                         **_noisy_result(ep, st, n, dt)})
+    return rows
+
+
+def _noisy_result(ep, reset_state, n_steps, dt) -> dict:
+    """The evaluation's noisy-plane scores of one episode (trace = reset state + every step run)."""
+    x0 = float(reset_state.pipeline_state.qpos[0])
+    k = ep.traj.qpos.shape[0]
+    x = np.full((1, n_steps + 1), np.nan)
+    x[0, 0], x[0, 1:k + 1] = x0, ep.traj.qpos[:, 0]
+    x[0, k + 1:] = x[0, k]                                     # stopped at the goal or the fall: hold
+    term = np.zeros((1, n_steps + 1), bool)
+    if ep.terminated_step is not None:
+        term[0, ep.terminated_step + 1:] = True
+    return {"success": bool(metrics.goal_success(x, term, n_steps)[0]),
+            "range_m": float(metrics.max_range(x, term, n_steps)[0]), "survived_s": k * dt}
+
+
+def noisy_table(rows) -> str:
+    """Markdown: success and mean range per (plane, resolution, amplitude) for each simulator (over speeds
+    and trials), then the totals."""
+    keys = sorted({(r["plane"], r["resolution_m"], r["amplitude_m"]) for r in rows})
+    out = ["| plane | gamma (m) | amplitude (cm) | MJX success | MJX range (m) | PyBullet success | "
+           "PyBullet range (m) |", "|---|---|---|---|---|---|---|"]
+
+    def cells(rs):
+        c = []
+        for sim in ("mjx", "bullet"):
+            ss = [r for r in rs if r["sim"] == sim]
+            c += [f"{np.mean([r['success'] for r in ss]):.2f}", f"{np.mean([r['range_m'] for r in ss]):.2f}"]
+        return c
+    for plane, res, amp in keys:
+        rs = [r for r in rows if (r["plane"], r["resolution_m"], r["amplitude_m"]) == (plane, res, amp)]
+        out.append(f"| {plane} | {res:g} | {100 * amp:g} | " + " | ".join(cells(rs)) + " |")
+    out.append("| all | | | " + " | ".join(cells(rows)) + " |")
+    return "\n".join(out)
 
 
 def table(rows) -> str:
@@ -95,3 +174,12 @@ def env_for(policy):
     """The flat-ground / ramp environment the policy was trained in (its ``env_overrides``, terrain "plane")."""
     from mjx_biped.env import BipedEnv, EnvConfig
     return BipedEnv(EnvConfig.build({**policy.env_overrides, "terrain.kind": "plane"}))
+
+
+def noisy_env_for(policy):
+    """The evaluation's noisy-plane environment for the policy (``eval.suite.env_config_for``: its training
+    environment with the noisy ground of per-sphere planes and the noisy demo's durations)."""
+    from mjx_biped.env import BipedEnv
+    from mjx_biped.eval import demos as demos_lib, suite
+    noisy = [d for d in demos_lib.make_demos(("noisy",)) if d.name == "noisy"]
+    return BipedEnv(suite.env_config_for(policy, "noisy", noisy))
