@@ -36,7 +36,8 @@ def main(argv=None) -> int:
                          "height field of the same profile); needs --policy")
     ap.add_argument("--noisy-planes", nargs="+", default=["NP0", "NP1"], metavar="NAME")
     ap.add_argument("--noisy-resolutions", type=float, nargs="+", default=[0.5, 1.0], metavar="M")
-    ap.add_argument("--noisy-amplitudes", type=float, nargs="+", default=[0.02, 0.04, 0.07, 0.10], metavar="M")
+    ap.add_argument("--noisy-amplitudes", type=float, nargs="+", default=[0.0, 0.02, 0.04, 0.07, 0.10], metavar="M",
+                    help="noise amplitudes (m); 0 (flat ground, in PyBullet as a height field) is the control")
     ap.add_argument("--noisy-speeds", type=float, nargs="+", default=[0.8, 1.2, 1.6], metavar="MPS")
     args = ap.parse_args(argv)
     if args.transfer_noisy and args.policy is None:
