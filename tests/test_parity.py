@@ -311,3 +311,26 @@ def test_noisy_transfer_scores_like_the_evaluation():
     assert not fall["success"] and fall["range_m"] == pytest.approx(3.0)
     late = transfer._noisy_result(ep(0.5 + 0.1 * np.arange(1, 101), 99), st, n, dt)
     assert not late["success"] and late["range_m"] == pytest.approx(10.0)
+
+
+@pytest.mark.parametrize("internal_edge", [True, False])
+def test_flat_height_field_contact_normals(internal_edge):
+    """The robot sliding forward at 1 m/s without torques over a flat height field (0.2 s): with Bullet's
+    internal-edge correction (the default) every contact normal is vertical, as on the plane; without it
+    spheres crossing the edges between coplanar triangles get tilted edge normals (measured down to
+    n_z = 0.82), the artefact the correction is there for."""
+    from mjx_biped import terrain as terrain_lib
+    m = model_lib.load_model("world")
+    q0 = np.zeros(m.nq)
+    q0[model_lib.ROOT_Z] = 1.18 + 0.002
+    v0 = np.zeros(m.nv)
+    v0[model_lib.ROOT_X] = 1.0
+    with BulletBiped("world", mj_model=m, ground_profile_m=np.zeros(terrain_lib.N_SAMPLES),
+                     hfield_internal_edge=internal_edge) as b:
+        b.set_state(q0, v0)
+        nz = []
+        for _ in range(200):
+            b.step(np.zeros(m.nu))
+            nz += [c[7][2] for c in b.p.getContactPoints(bodyA=b.robot, bodyB=b.ground)]
+    assert len(nz) > 500
+    assert (min(nz) > 1 - 1e-6) if internal_edge else (min(nz) < 0.95)

@@ -39,6 +39,8 @@ def main(argv=None) -> int:
     ap.add_argument("--noisy-amplitudes", type=float, nargs="+", default=[0.0, 0.02, 0.04, 0.07, 0.10], metavar="M",
                     help="noise amplitudes (m); 0 (flat ground, in PyBullet as a height field) is the control")
     ap.add_argument("--noisy-speeds", type=float, nargs="+", default=[0.8, 1.2, 1.6], metavar="MPS")
+    ap.add_argument("--raw-height-field", action="store_true",
+                    help="PyBullet's height field without its internal-edge correction (edge normals kept)")
     args = ap.parse_args(argv)
     if args.transfer_noisy and args.policy is None:
         ap.error("--transfer-noisy needs --policy CHECKPOINT (the scripted ReferencePD falls at once)")
@@ -74,8 +76,10 @@ def main(argv=None) -> int:
         pol = eval_policy.untrained("config1") if args.policy == "untrained" else eval_policy.load(args.policy)
         rows = transfer.noisy_transfer_grid(transfer.noisy_env_for(pol), transfer.CheckpointPolicy(pol),
                                             args.noisy_planes, args.noisy_resolutions, args.noisy_amplitudes,
-                                            args.noisy_speeds, trials=args.transfer_trials)
-        (Path(args.out) / "transfer_noisy.json").write_text(json.dumps({"policy": pol.label, "rows": rows}, indent=1))
+                                            args.noisy_speeds, trials=args.transfer_trials,
+                                            hfield_internal_edge=not args.raw_height_field)
+        (Path(args.out) / "transfer_noisy.json").write_text(json.dumps(
+            {"policy": pol.label, "hfield_internal_edge": not args.raw_height_field, "rows": rows}, indent=1))
         print(f"noisy-plane transfer, {pol.label}:")
         print(transfer.noisy_table(rows))
     print(f"wrote {args.out}/summary.json and plots in {time.perf_counter() - t0:.1f} s")

@@ -18,7 +18,10 @@ Set-up choices (each one makes Bullet integrate the same equations as MuJoCo whe
     0.65 x 1.0), tilted about y like ``terrain.floor_quat`` for a ramp; or, for a noisy plane
     (``ground_profile_m``: heights on ``terrain.GRID_X_M``), a PyBullet height field whose rows run along x
     at ``terrain.DX_M`` and which is constant across y: its surface is the profile's polyline, the ground
-    ``terrain.ground_height`` describes and the environment's per-sphere planes follow.
+    ``terrain.ground_height`` describes and the environment's per-sphere planes follow. By default with
+    Bullet's internal-edge correction (``GEOM_CONCAVE_INTERNAL_EDGE``): without it a sphere rolling over
+    the edge between two coplanar triangles gets the edge's normal (measured: normals tilted up to 40 deg
+    on a flat height field, and a policy that walks on PyBullet's plane falls on its flat height field).
 What is not the same, and is measured by ``compare``: the contact model (Bullet's rigid contacts solved
 as an LCP with position-error correction vs MuJoCo's soft convex contacts), the joint-limit model (rigid
 vs soft), and the solvers. PyBullet's solver settings stay at its defaults (as the authors ran it).
@@ -69,11 +72,12 @@ class BulletBiped:
     """The biped in a private PyBullet DIRECT server. ``step(tau)`` advances one timestep (1 ms)."""
 
     def __init__(self, torso_actuation: str = "world", ramp_rad: float = 0.0, mj_model: mujoco.MjModel | None = None,
-                 solver_iterations: int | None = None, ground_profile_m=None):
+                 solver_iterations: int | None = None, ground_profile_m=None, hfield_internal_edge: bool = True):
         """``mj_model``: the compiled model to mirror (default: ``model.load_model(torso_actuation)``); any
         variant whose actuators are joint motors works (e.g. ``scenarios.fixed_root_model``).
         ``ground_profile_m``: a noisy plane's heights ``[terrain.N_SAMPLES]`` (m) on ``terrain.GRID_X_M``
-        (e.g. ``BipedEnv.terrain_profile``) instead of the plane; ``ramp_rad`` must then be 0."""
+        (e.g. ``BipedEnv.terrain_profile``) instead of the plane; ``ramp_rad`` must then be 0.
+        ``hfield_internal_edge=False``: Bullet's raw height-field contact (edge normals kept)."""
         self.mj_model = m = model_lib.load_model(torso_actuation) if mj_model is None else mj_model
         self.torso_actuation = torso_actuation
         self.dt_s = float(m.opt.timestep)
@@ -115,12 +119,12 @@ class BulletBiped:
         else:
             if ramp_rad != 0.0:
                 raise ValueError(f"ramp_rad {ramp_rad} must be 0 with a ground_profile_m (noisy plane)")
-            self.ground = self._height_field(np.asarray(ground_profile_m, float))
+            self.ground = self._height_field(np.asarray(ground_profile_m, float), hfield_internal_edge)
         p.changeDynamics(self.ground, -1, lateralFriction=GROUND_FRICTION, restitution=0.0,
                          rollingFriction=0.0, spinningFriction=0.0)
         self.time_s = 0.0
 
-    def _height_field(self, profile_m: np.ndarray) -> int:
+    def _height_field(self, profile_m: np.ndarray, internal_edge: bool) -> int:
         """A static height-field body whose surface is ``z = profile(x)`` (linear between samples) for
         |y| <= ``_HFIELD_HALF_WIDTH_M``. PyBullet lays row i of the data at local
         x = (i - (rows - 1) / 2) dx and centres the heights on (min + max) / 2, so the body is placed at
@@ -132,7 +136,8 @@ class BulletBiped:
         data = np.tile(profile_m, cols)                       # index i + j * rows: i along x, j along y
         shape = self.p.createCollisionShape(
             self.p.GEOM_HEIGHTFIELD, meshScale=[terrain_lib.DX_M, _HFIELD_HALF_WIDTH_M, 1.0],
-            heightfieldData=data.tolist(), numHeightfieldRows=rows, numHeightfieldColumns=cols)
+            heightfieldData=data.tolist(), numHeightfieldRows=rows, numHeightfieldColumns=cols,
+            flags=self.p.GEOM_CONCAVE_INTERNAL_EDGE if internal_edge else 0)
         centre_x = terrain_lib.X_START_M + 0.5 * (rows - 1) * terrain_lib.DX_M
         centre_z = 0.5 * (profile_m.min() + profile_m.max())
         return self.p.createMultiBody(0, shape, basePosition=[centre_x, 0.0, centre_z])

@@ -62,9 +62,13 @@ def transfer_grid(env, policy, speeds_mps, ramps_deg, trials: int = 1, episode_s
 
 
 def noisy_transfer_grid(env, policy, planes, resolutions_m, amplitudes_m, speeds_mps, trials: int = 1,
-                        seed: int = 0) -> list:
+                        seed: int = 0, hfield_internal_edge: bool = True) -> list:
     """Rows {plane, resolution_m, amplitude_m, speed_mps, trial, sim, success, range_m, survived_s} on the
-    noisy planes (``env``: a noisy-terrain ``BipedEnv``, e.g. ``noisy_env_for``)."""
+    noisy planes (``env``: a noisy-terrain ``BipedEnv``, e.g. ``noisy_env_for``); ``sim`` "mjx" or "bullet"
+    (PyBullet's height field). An amplitude of 0 is flat ground for every plane and resolution, so it runs
+    once, as plane "flat", with a third simulator, "bullet_plane": PyBullet's plane, which tells how much
+    of a PyBullet gap comes from its height-field contact itself. ``hfield_internal_edge``: as in
+    ``BulletBiped``."""
     import jax
 
     if env.config.terrain.kind != "noisy":
@@ -72,28 +76,29 @@ def noisy_transfer_grid(env, policy, planes, resolutions_m, amplitudes_m, speeds
     reset, step = jax.jit(env.reset), jax.jit(env.step)
     dt = env.config.ctrl_dt_s
     n = int(round(metrics.TIME_LIMIT_S / dt))
+    cells = [(p, float(r), float(a)) for p in planes for r in resolutions_m for a in amplitudes_m if a > 0]
+    if any(a == 0 for a in amplitudes_m):
+        cells.insert(0, ("flat", float(resolutions_m[0]), 0.0))
     rows = []
-    for plane in planes:
-        for res in resolutions_m:
-            tid = terrain_lib.terrain_id(plane, float(res))
-            for amp in amplitudes_m:
-                for v in speeds_mps:
-                    for trial in range(trials):
-                        st = reset(jax.random.PRNGKey(seed + trial), speed_mps=v, terrain_id=tid,
-                                   terrain_amplitude_m=float(amp))
-                        profile = np.asarray(env.terrain_profile(st.info), float)
-                        for sim in ("mjx", "bullet"):
-                            if hasattr(policy, "reset"):
-                                policy.reset()
-                            if sim == "mjx":
-                                ep = envloop.run_mjx_episode(env, st, policy, n, step_fn=step, goal_m=metrics.GOAL_M)
-                            else:
-                                with BulletBiped(env.config.torso_actuation, ground_profile_m=profile) as b:
-                                    ep = envloop.run_twin_episode(env, b, st, policy, n, "bullet",
-                                                                  goal_m=metrics.GOAL_M)
-                            rows.append({"plane": str(plane), "resolution_m": float(res), "amplitude_m": float(amp),
-                                         "speed_mps": float(v), "trial": trial, "sim": sim,
-                                         **_noisy_result(ep, st, n, dt)})
+    for plane, res, amp in cells:
+        tid = terrain_lib.terrain_id(planes[0] if plane == "flat" else plane, res)
+        sims = ("mjx", "bullet", "bullet_plane") if amp == 0 else ("mjx", "bullet")
+        for v in speeds_mps:
+            for trial in range(trials):
+                st = reset(jax.random.PRNGKey(seed + trial), speed_mps=v, terrain_id=tid, terrain_amplitude_m=amp)
+                profile = np.asarray(env.terrain_profile(st.info), float)
+                for sim in sims:
+                    if hasattr(policy, "reset"):
+                        policy.reset()
+                    if sim == "mjx":
+                        ep = envloop.run_mjx_episode(env, st, policy, n, step_fn=step, goal_m=metrics.GOAL_M)
+                    else:
+                        ground = {} if sim == "bullet_plane" else {"ground_profile_m": profile,
+                                                                   "hfield_internal_edge": hfield_internal_edge}
+                        with BulletBiped(env.config.torso_actuation, **ground) as b:
+                            ep = envloop.run_twin_episode(env, b, st, policy, n, sim, goal_m=metrics.GOAL_M)
+                    rows.append({"plane": plane, "resolution_m": None if plane == "flat" else res, "amplitude_m": amp,
+                                 "speed_mps": float(v), "trial": trial, "sim": sim, **_noisy_result(ep, st, n, dt)})
     return rows
 
 
@@ -113,21 +118,26 @@ def _noisy_result(ep, reset_state, n_steps, dt) -> dict:
 
 def noisy_table(rows) -> str:
     """Markdown: success and mean range per (plane, resolution, amplitude) for each simulator (over speeds
-    and trials), then the totals."""
-    keys = sorted({(r["plane"], r["resolution_m"], r["amplitude_m"]) for r in rows})
+    and trials), the flat control's PyBullet plane, then the totals over the noisy cells."""
+    keys = sorted({(r["plane"], r["resolution_m"] or 0.0, r["amplitude_m"]) for r in rows},
+                  key=lambda k: (k[0] != "flat", k))
     out = ["| plane | gamma (m) | amplitude (cm) | MJX success | MJX range (m) | PyBullet success | "
            "PyBullet range (m) |", "|---|---|---|---|---|---|---|"]
 
-    def cells(rs):
+    def cells(rs, sims=("mjx", "bullet")):
         c = []
-        for sim in ("mjx", "bullet"):
+        for sim in sims:
             ss = [r for r in rs if r["sim"] == sim]
             c += [f"{np.mean([r['success'] for r in ss]):.2f}", f"{np.mean([r['range_m'] for r in ss]):.2f}"]
         return c
     for plane, res, amp in keys:
-        rs = [r for r in rows if (r["plane"], r["resolution_m"], r["amplitude_m"]) == (plane, res, amp)]
-        out.append(f"| {plane} | {res:g} | {100 * amp:g} | " + " | ".join(cells(rs)) + " |")
-    out.append("| all | | | " + " | ".join(cells(rows)) + " |")
+        rs = [r for r in rows if (r["plane"], r["resolution_m"] or 0.0, r["amplitude_m"]) == (plane, res, amp)]
+        out.append(f"| {plane} | {'' if plane == 'flat' else f'{res:g}'} | {100 * amp:g} | " + " | ".join(cells(rs)) + " |")
+        if plane == "flat":
+            out.append("| flat, PyBullet's plane | | 0 | | | " + " | ".join(cells(rs, ("bullet_plane",))) + " |")
+    noisy = [r for r in rows if r["plane"] != "flat"]
+    if noisy:
+        out.append("| all noisy cells | | | " + " | ".join(cells(noisy)) + " |")
     return "\n".join(out)
 
 
