@@ -80,6 +80,8 @@ def main(argv=None) -> int:
                                             hfield_internal_edge=not args.raw_height_field)
         (Path(args.out) / "transfer_noisy.json").write_text(json.dumps(
             {"policy": pol.label, "hfield_internal_edge": not args.raw_height_field, "rows": rows}, indent=1))
+        from mjx_biped.parity.plots import plot_noisy_transfer
+        plot_noisy_transfer({pol.label: rows}, Path(args.out) / "transfer_noisy.png")
         print(f"noisy-plane transfer, {pol.label}:")
         print(transfer.noisy_table(rows))
     print(f"wrote {args.out}/summary.json and plots in {time.perf_counter() - t0:.1f} s")

@@ -77,3 +77,27 @@ def plot_scenario(m, trajs: list, title: str, path) -> Path:
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return path
+
+
+def plot_noisy_transfer(results: dict, path) -> Path:
+    """Noisy-plane transfer (``transfer.noisy_transfer_grid`` rows per policy label): success and mean range
+    against the amplitude, MJX solid and PyBullet dashed, one colour per policy (means over the planes,
+    resolutions, speeds and trials; amplitude 0 is the flat control)."""
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
+    for k, (label, rows) in enumerate(results.items()):
+        colour = f"C{k}"
+        for sim, style in (("mjx", "-"), ("bullet", "--")):
+            rs = [r for r in rows if r["sim"] == sim]
+            amps = sorted({r["amplitude_m"] for r in rs})
+            for ax, key in zip(axes, ("success", "range_m")):
+                y = [np.mean([r[key] for r in rs if r["amplitude_m"] == a]) for a in amps]
+                ax.plot(100 * np.asarray(amps), y, style, marker="o", color=colour,
+                        label=f"{label}, {'MJX' if sim == 'mjx' else 'PyBullet'}")
+    axes[0].set(xlabel="noise amplitude (cm)", ylabel="success (10 m within 20 s)", ylim=(-0.05, 1.05))
+    axes[1].set(xlabel="noise amplitude (cm)", ylabel="mean range (m, capped at 10)", ylim=(0, 10.5))
+    axes[0].legend(fontsize=7)
+    fig.suptitle("Noisy planes: MJX (solid) vs PyBullet height field (dashed)")
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
