@@ -334,3 +334,24 @@ def test_flat_height_field_contact_normals(internal_edge):
             nz += [c[7][2] for c in b.p.getContactPoints(bodyA=b.robot, bodyB=b.ground)]
     assert len(nz) > 500
     assert (min(nz) > 1 - 1e-6) if internal_edge else (min(nz) < 0.95)
+
+
+def test_imitation_transfer_trace_starts_at_the_reset_and_holds_after_a_fall():
+    """``transfer._padded_trace``: index 0 is the reset state (joints and phase), steps 1..k the episode's,
+    then the last values held and flagged terminated from the step after the fall, so
+    ``imitation.summarise`` analyses exactly the steps the episode ran before falling."""
+    from types import SimpleNamespace
+
+    from mjx_biped.parity import transfer
+
+    k, n = 5, 8
+    qpos = np.arange(k * 9, dtype=float).reshape(k, 9)
+    ep = SimpleNamespace(traj=SimpleNamespace(qpos=qpos), phase=0.1 * np.arange(1, k + 1), terminated_step=k - 1)
+    st = SimpleNamespace(pipeline_state=SimpleNamespace(qpos=-np.ones(9)), info={"phase": 0.05})
+    q, ph, term = transfer._padded_trace(ep, st, n)
+    assert q.shape == (n + 1, 7) and ph.shape == term.shape == (n + 1,)
+    assert (q[0] == -1).all() and ph[0] == 0.05
+    np.testing.assert_array_equal(q[1:k + 1], qpos[:, 2:9])
+    np.testing.assert_array_equal(q[k + 1:], np.broadcast_to(qpos[-1, 2:9], (n - k, 7)))
+    assert ph[-1] == pytest.approx(0.5)
+    np.testing.assert_array_equal(term, np.arange(n + 1) >= k)

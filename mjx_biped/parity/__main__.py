@@ -31,6 +31,9 @@ def main(argv=None) -> int:
     ap.add_argument("--transfer-episode-s", type=float, default=10.0)
     ap.add_argument("--transfer-speeds", type=float, nargs="+", default=[0.5, 1.0, 1.5], metavar="MPS")
     ap.add_argument("--transfer-ramps", type=float, nargs="+", default=[-5.0, 0.0, 5.0], metavar="DEG")
+    ap.add_argument("--transfer-imitation", action="store_true",
+                    help="also run the joints demo (flat, 0.6 / 1.2 / 1.8 m/s, 3 trials, 8 s) in MJX and PyBullet: the "
+                         "policy's imitation RMSE against the reference in each; needs --policy")
     ap.add_argument("--transfer-noisy", action="store_true",
                     help="also run the noisy-plane transfer grid (the evaluation's noisy ground in MJX vs a PyBullet "
                          "height field of the same profile); needs --policy")
@@ -42,8 +45,9 @@ def main(argv=None) -> int:
     ap.add_argument("--raw-height-field", action="store_true",
                     help="PyBullet's height field without its internal-edge correction (edge normals kept)")
     args = ap.parse_args(argv)
-    if args.transfer_noisy and args.policy is None:
-        ap.error("--transfer-noisy needs --policy CHECKPOINT (the scripted ReferencePD falls at once)")
+    if (args.transfer_noisy or args.transfer_imitation) and args.policy is None:
+        ap.error("--transfer-noisy and --transfer-imitation need --policy CHECKPOINT (the scripted ReferencePD "
+                 "falls at once)")
     from mjx_biped.parity.run import run_all
     t0 = time.perf_counter()
     sweep = () if args.solref_sweep is None else (tuple(args.solref_sweep) or (0.005, 0.01, 0.02))
@@ -67,6 +71,18 @@ def main(argv=None) -> int:
         (Path(args.out) / "transfer.json").write_text(json.dumps({"policy": label, "rows": rows}, indent=1))
         print(f"policy transfer, {label}:")
         print(transfer.table(rows))
+    if args.transfer_imitation:
+        import json
+        from pathlib import Path
+
+        from mjx_biped.eval import policy as eval_policy
+        from mjx_biped.parity import transfer
+        pol = eval_policy.untrained("config1") if args.policy == "untrained" else eval_policy.load(args.policy)
+        summ = transfer.imitation_transfer(transfer.env_for(pol), transfer.CheckpointPolicy(pol))
+        (Path(args.out) / "transfer_imitation.json").write_text(json.dumps(
+            {"policy": pol.label, **{sim: x["scalars"] for sim, x in summ.items()}}, indent=1, default=float))
+        print(f"imitation in both simulators, {pol.label} (RMSE against the reference, deg):")
+        print(transfer.imitation_table(summ))
     if args.transfer_noisy:
         import json
         from pathlib import Path

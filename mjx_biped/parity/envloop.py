@@ -61,11 +61,13 @@ class ReferencePD:
 @dataclasses.dataclass
 class EnvEpisode:
     """Per control step (100 Hz): the trajectory (qpos / qvel / foot forces after the step, the filtered
-    torque of the last substep), the observations, actions, and the step on which it terminated (or None)."""
+    torque of the last substep), the observations, actions, the reference's gait phase after the step
+    (cycles), and the step on which it terminated (or None)."""
     traj: Trajectory
     obs: np.ndarray
     actions: np.ndarray
     terminated_step: int | None
+    phase: np.ndarray
 
 
 _POST_CACHE = {}   # id(env) -> (env, jitted post-physics function): one compilation per environment
@@ -135,10 +137,10 @@ class EnvMirror:
         return np.asarray(obs), bool(term), self.tau.copy()
 
 
-def _episode(name, dt, qs, vs, fs, ts, obs, acts, term) -> EnvEpisode:
+def _episode(name, dt, qs, vs, fs, ts, obs, acts, term, phases) -> EnvEpisode:
     qs = np.asarray(qs)
     tr = Trajectory(name, dt * np.arange(1, qs.shape[0] + 1), qs, np.asarray(vs), np.asarray(fs), np.asarray(ts))
-    return EnvEpisode(tr, np.asarray(obs), np.asarray(acts), term)
+    return EnvEpisode(tr, np.asarray(obs), np.asarray(acts), term, np.asarray(phases, float))
 
 
 def _goal_reached(reset_state, qpos, goal_m) -> bool:
@@ -151,19 +153,20 @@ def run_twin_episode(env, sim, reset_state, policy, n_steps: int, name: str, sto
     the torso has travelled that far in x (after the step's termination check)."""
     mirror = EnvMirror(env, sim)
     obs = mirror.reset(reset_state)
-    qs, vs, fs, ts, os_, acts, term = [], [], [], [], [], [], None
+    qs, vs, fs, ts, os_, acts, phases, term = [], [], [], [], [], [], [], None
     for k in range(n_steps):
         a = np.asarray(policy(obs))
         obs, done, tau = mirror.step(a)
         q, v = sim.state()
         qs.append(q), vs.append(v), fs.append(sim.foot_forces()), ts.append(tau), os_.append(obs), acts.append(a)
+        phases.append(float(mirror.info["phase"]))
         if done and term is None:
             term = k
             if stop_on_termination:
                 break
         if _goal_reached(reset_state, q, goal_m):
             break
-    return _episode(name, env.config.ctrl_dt_s, qs, vs, fs, ts, os_, acts, term)
+    return _episode(name, env.config.ctrl_dt_s, qs, vs, fs, ts, os_, acts, term, phases)
 
 
 def run_mjx_episode(env, reset_state, policy, n_steps: int, stop_on_termination: bool = True, step_fn=None,
@@ -174,7 +177,7 @@ def run_mjx_episode(env, reset_state, policy, n_steps: int, stop_on_termination:
     step = jax.jit(env.step) if step_fn is None else step_fn
     s = reset_state
     obs = np.asarray(s.obs)
-    qs, vs, fs, ts, os_, acts, term = [], [], [], [], [], [], None
+    qs, vs, fs, ts, os_, acts, phases, term = [], [], [], [], [], [], [], None
     for k in range(n_steps):
         a = np.asarray(policy(obs), np.float32)
         s = step(s, a)
@@ -183,10 +186,11 @@ def run_mjx_episode(env, reset_state, policy, n_steps: int, stop_on_termination:
         qs.append(np.asarray(ps.qpos, float)), vs.append(np.asarray(ps.qvel, float))
         fs.append([float(s.metrics["force_right_n"]), float(s.metrics["force_left_n"])])
         ts.append(np.asarray(s.info["tau_nm"], float)), os_.append(obs), acts.append(a)
+        phases.append(float(s.info["phase"]))
         if float(s.metrics["terminated"]) > 0 and term is None:
             term = k
             if stop_on_termination:
                 break
         if _goal_reached(reset_state, ps.qpos, goal_m):
             break
-    return _episode("mjx", env.config.ctrl_dt_s, qs, vs, fs, ts, os_, acts, term)
+    return _episode("mjx", env.config.ctrl_dt_s, qs, vs, fs, ts, os_, acts, term, phases)

@@ -61,6 +61,80 @@ def transfer_grid(env, policy, speeds_mps, ramps_deg, trials: int = 1, episode_s
     return rows
 
 
+def imitation_transfer(env, policy, speeds_mps=None, trials: int = 3, duration_s: float = 8.0,
+                       warmup_s: float = 2.0, seed: int = 0) -> dict:
+    """Does the policy walk like the reference in PyBullet too? The joints demo of the evaluation (flat
+    ground, constant speeds, ``eval.imitation.summarise`` after ``warmup_s``) run in MJX and in PyBullet from
+    the same resets: ``{sim: imitation summary}`` (scalars such as ``ref_knee_rmse_deg_1.2mps``, the
+    imitation RMSE against the generator's reference, and ``torso_pitch_mean_abs_deg_1.2mps``)."""
+    import jax
+
+    from mjx_biped.eval import imitation
+
+    speeds = imitation.SPEEDS_MPS if speeds_mps is None else tuple(speeds_mps)
+    reset, step = jax.jit(env.reset), jax.jit(env.step)
+    dt = env.config.ctrl_dt_s
+    n = int(round(duration_s / dt))
+    traces = {"mjx": [], "bullet": []}
+    speed_per_trial = []
+    for v in speeds:
+        for trial in range(trials):
+            st = reset(jax.random.PRNGKey(seed + trial), speed_mps=v, ramp_rad=0.0)
+            speed_per_trial.append(float(v))
+            for sim in traces:
+                if hasattr(policy, "reset"):
+                    policy.reset()
+                if sim == "mjx":
+                    ep = envloop.run_mjx_episode(env, st, policy, n, step_fn=step)
+                else:
+                    with BulletBiped(env.config.torso_actuation) as b:
+                        ep = envloop.run_twin_episode(env, b, st, policy, n, "bullet")
+                traces[sim].append(_padded_trace(ep, st, n))
+    out = {}
+    for sim, tr in traces.items():
+        q7 = np.stack([t[0] for t in tr])
+        phase = np.stack([t[1] for t in tr])
+        term = np.stack([t[2] for t in tr])
+        out[sim] = imitation.summarise(q7, phase, term, np.asarray(speed_per_trial), int(round(warmup_s / dt)),
+                                       env.reference_angles)
+    return out
+
+
+def _padded_trace(ep, reset_state, n_steps):
+    """(q7 [T + 1, 7], phase [T + 1], terminated [T + 1]) from the reset state on; an episode that ended early
+    holds its last values and counts as terminated from its fall on."""
+    from mjx_biped import model as model_lib
+    k = ep.traj.qpos.shape[0]
+    q = np.empty((n_steps + 1, 7))
+    ph = np.empty(n_steps + 1)
+    q[0] = np.asarray(reset_state.pipeline_state.qpos, float)[model_lib.QPOS_JOINTS]
+    ph[0] = float(reset_state.info["phase"])
+    q[1:k + 1], ph[1:k + 1] = ep.traj.qpos[:, model_lib.QPOS_JOINTS], ep.phase
+    q[k + 1:], ph[k + 1:] = q[k], ph[k]
+    term = np.zeros(n_steps + 1, bool)
+    if ep.terminated_step is not None:
+        term[ep.terminated_step + 1:] = True
+    return q, ph, term
+
+
+def imitation_table(summaries: dict, speeds_mps=None) -> str:
+    """Markdown: hip / knee / ankle imitation RMSE against the reference and mean |torso pitch| (deg) per
+    speed, MJX beside PyBullet."""
+    from mjx_biped.eval import imitation
+    speeds = imitation.SPEEDS_MPS if speeds_mps is None else tuple(speeds_mps)
+    out = ["| speed (m/s) | simulator | hip | knee | ankle | mean abs torso pitch | steps analysed |",
+           "|---|---|---:|---:|---:|---:|---:|"]
+    for v in speeds:
+        key = imitation.speed_key(v)
+        for sim, label in (("mjx", "MJX"), ("bullet", "PyBullet")):
+            sc = summaries[sim]["scalars"]
+            vals = [sc.get(f"ref_{j}_rmse_deg_{key}", float("nan")) for j in ("hip", "knee", "ankle")]
+            vals.append(sc.get(f"torso_pitch_mean_abs_deg_{key}", float("nan")))
+            out.append(f"| {v:g} | {label} | " + " | ".join(f"{x:.2f}" for x in vals)
+                       + f" | {sc.get(f'imitation_steps_{key}', 0)} |")
+    return "\n".join(out)
+
+
 def noisy_transfer_grid(env, policy, planes, resolutions_m, amplitudes_m, speeds_mps, trials: int = 1,
                         seed: int = 0, hfield_internal_edge: bool = True) -> list:
     """Rows {plane, resolution_m, amplitude_m, speed_mps, trial, sim, success, range_m, survived_s} on the
