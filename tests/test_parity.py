@@ -252,6 +252,16 @@ def test_env_mirror_reproduces_the_environment_step():
     assert a.obs.shape == b.obs.shape == (20, 55)
     assert np.abs(a.obs - b.obs).max() < 1e-3
     assert np.abs(a.traj.qpos - b.traj.qpos).max() < 1e-3
+    np.testing.assert_allclose(a.phase, b.phase, atol=1e-6)          # the reference's clock, step by step
+    assert a.phase.shape == (20,) and np.all(np.diff(a.phase) > 0)
+    # goal_m: stop right after the first step whose distance from the reset reaches it
+    travelled = a.traj.qpos[:, 0] - float(st.pipeline_state.qpos[0])
+    k = int(np.argmax(np.abs(travelled) > 0))
+    goal = float(travelled[k:].max())
+    first = int(np.argmax(travelled >= goal))
+    assert first < 15                                                # (measured: step 2) - an early stop to see
+    c = envloop.run_twin_episode(env, MujocoBiped("world"), st, pol, 20, "mujoco", goal_m=goal)
+    assert c.traj.qpos.shape[0] == first + 1
 
 
 def test_noisy_height_field_is_the_profile_polyline():
@@ -306,7 +316,7 @@ def test_noisy_transfer_scores_like_the_evaluation():
     st = SimpleNamespace(pipeline_state=SimpleNamespace(qpos=np.zeros(9) + 0.5))
     n, dt = 2000, 0.01
     walk = transfer._noisy_result(ep(0.5 + 0.1 * np.arange(1, 106), None), st, n, dt)
-    assert walk["success"] and walk["range_m"] == 10.0 and walk["survived_s"] == pytest.approx(1.05)
+    assert walk["success"] and walk["range_m"] == 10.0 and walk["episode_s"] == pytest.approx(1.05)
     fall = transfer._noisy_result(ep(0.5 + 0.1 * np.arange(1, 31), 29), st, n, dt)
     assert not fall["success"] and fall["range_m"] == pytest.approx(3.0)
     late = transfer._noisy_result(ep(0.5 + 0.1 * np.arange(1, 101), 99), st, n, dt)
@@ -338,7 +348,7 @@ def test_flat_height_field_contact_normals(internal_edge):
 
 def test_imitation_transfer_trace_starts_at_the_reset_and_holds_after_a_fall():
     """``transfer._padded_trace``: index 0 is the reset state (joints and phase), steps 1..k the episode's,
-    then the last values held and flagged terminated from the step after the fall, so
+    then the last values held, and terminated from the fall step's own index on (as the evaluation's traces), so
     ``imitation.summarise`` analyses exactly the steps the episode ran before falling."""
     from types import SimpleNamespace
 

@@ -63,8 +63,9 @@ def transfer_grid(env, policy, speeds_mps, ramps_deg, trials: int = 1, episode_s
 
 def imitation_transfer(env, policy, speeds_mps=None, trials: int = 3, duration_s: float = 8.0,
                        warmup_s: float = 2.0, seed: int = 0) -> dict:
-    """Does the policy walk like the reference in PyBullet too? The joints demo of the evaluation (flat
-    ground, constant speeds, ``eval.imitation.summarise`` after ``warmup_s``) run in MJX and in PyBullet from
+    """Does the policy walk like the reference in PyBullet too? The protocol of the evaluation's joints demo
+    (flat ground, constant speeds, ``eval.imitation.summarise`` after ``warmup_s``; here in the policy's
+    training environment with resets of its own, ``PRNGKey(seed + trial)``) run in MJX and in PyBullet from
     the same resets: ``{sim: imitation summary}`` (scalars such as ``ref_knee_rmse_deg_1.2mps``, the
     imitation RMSE against the generator's reference, and ``torso_pitch_mean_abs_deg_1.2mps``)."""
     import jax
@@ -137,7 +138,7 @@ def imitation_table(summaries: dict, speeds_mps=None) -> str:
 
 def noisy_transfer_grid(env, policy, planes, resolutions_m, amplitudes_m, speeds_mps, trials: int = 1,
                         seed: int = 0, hfield_internal_edge: bool = True) -> list:
-    """Rows {plane, resolution_m, amplitude_m, speed_mps, trial, sim, success, range_m, survived_s} on the
+    """Rows {plane, resolution_m, amplitude_m, speed_mps, trial, sim, success, range_m, episode_s} on the
     noisy planes (``env``: a noisy-terrain ``BipedEnv``, e.g. ``noisy_env_for``); ``sim`` "mjx" or "bullet"
     (PyBullet's height field). An amplitude of 0 is flat ground for every plane and resolution, so it runs
     once, as plane "flat", with a third simulator, "bullet_plane": PyBullet's plane, which tells how much
@@ -150,6 +151,8 @@ def noisy_transfer_grid(env, policy, planes, resolutions_m, amplitudes_m, speeds
     reset, step = jax.jit(env.reset), jax.jit(env.step)
     dt = env.config.ctrl_dt_s
     n = int(round(metrics.TIME_LIMIT_S / dt))
+    if not len(planes) or not len(resolutions_m) or any(not a >= 0 for a in amplitudes_m):
+        raise ValueError(f"need planes, resolutions and amplitudes >= 0; got {planes}, {resolutions_m}, {amplitudes_m}")
     cells = [(p, float(r), float(a)) for p in planes for r in resolutions_m for a in amplitudes_m if a > 0]
     if any(a == 0 for a in amplitudes_m):
         cells.insert(0, ("flat", float(resolutions_m[0]), 0.0))
@@ -159,7 +162,8 @@ def noisy_transfer_grid(env, policy, planes, resolutions_m, amplitudes_m, speeds
         sims = ("mjx", "bullet", "bullet_plane") if amp == 0 else ("mjx", "bullet")
         for v in speeds_mps:
             for trial in range(trials):
-                st = reset(jax.random.PRNGKey(seed + trial), speed_mps=v, terrain_id=tid, terrain_amplitude_m=amp)
+                st = reset(jax.random.PRNGKey(seed + trial), speed_mps=v, ramp_rad=0.0, terrain_id=tid,
+                           terrain_amplitude_m=amp)       # PyBullet's height field carries no ramp
                 profile = np.asarray(env.terrain_profile(st.info), float)
                 for sim in sims:
                     if hasattr(policy, "reset"):
@@ -177,7 +181,8 @@ def noisy_transfer_grid(env, policy, planes, resolutions_m, amplitudes_m, speeds
 
 
 def _noisy_result(ep, reset_state, n_steps, dt) -> dict:
-    """The evaluation's noisy-plane scores of one episode (trace = reset state + every step run)."""
+    """The evaluation's noisy-plane scores of one episode (trace = reset state + every step run);
+    ``episode_s``: the time it ran, to the goal, the fall or the time limit."""
     x0 = float(reset_state.pipeline_state.qpos[0])
     k = ep.traj.qpos.shape[0]
     x = np.full((1, n_steps + 1), np.nan)
@@ -187,7 +192,7 @@ def _noisy_result(ep, reset_state, n_steps, dt) -> dict:
     if ep.terminated_step is not None:
         term[0, ep.terminated_step + 1:] = True
     return {"success": bool(metrics.goal_success(x, term, n_steps)[0]),
-            "range_m": float(metrics.max_range(x, term, n_steps)[0]), "survived_s": k * dt}
+            "range_m": float(metrics.max_range(x, term, n_steps)[0]), "episode_s": k * dt}
 
 
 def noisy_table(rows) -> str:
