@@ -197,6 +197,21 @@ def test_contact_events_on_a_known_signal():
     assert far["pairs"] == [] and far["unmatched_ref"] == far["unmatched_other"] == 3
 
 
+def _stand_pose_drop(m, lift_m, ramp_rad, offset_m=0.0):
+    """The stand pose raised by ``lift_m`` (zero joint angles) and the free-fall time (s) until its lowest
+    foot sphere touches the plane ``z = offset_m + x tan(ramp_rad)``."""
+    q0 = np.zeros(m.nq)
+    q0[model_lib.ROOT_Z] = 1.18 + lift_m
+    d = mujoco.MjData(m)
+    d.qpos[:] = q0
+    mujoco.mj_kinematics(m, d)
+    sph = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, g) for side in model_lib.FOOT_CONTACT_GEOMS for g in side]
+    c = d.geom_xpos[sph]
+    drop = np.min(c[:, 2] - offset_m - c[:, 0] * np.tan(ramp_rad)
+                  - model_lib.CONTACT_SPHERE_RADIUS_M / np.cos(ramp_rad))
+    return q0, np.sqrt(2 * drop / 9.81)
+
+
 @pytest.mark.parametrize("ramp_deg", [-5.0, 5.0])
 def test_ramp_ground_matches_the_tilted_floor(ramp_deg):
     """Dropped in the stand pose without torques onto a ramp, the first foot touches down when free fall
@@ -205,15 +220,7 @@ def test_ramp_ground_matches_the_tilted_floor(ramp_deg):
     falling g dt^2 n (n + 1) / 2 rather than g t^2 / 2)."""
     ramp = np.deg2rad(ramp_deg)
     m = model_lib.load_model("world")
-    q0 = np.zeros(m.nq)
-    q0[model_lib.ROOT_Z] = 1.18 + 0.05
-    d = mujoco.MjData(m)
-    d.qpos[:] = q0
-    mujoco.mj_kinematics(m, d)
-    sph = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, g) for side in model_lib.FOOT_CONTACT_GEOMS for g in side]
-    c = d.geom_xpos[sph]
-    drop = np.min(c[:, 2] - c[:, 0] * np.tan(ramp) - model_lib.CONTACT_SPHERE_RADIUS_M / np.cos(ramp))
-    t_expected = np.sqrt(2 * drop / 9.81)
+    q0, t_expected = _stand_pose_drop(m, 0.05, ramp)
     taus = np.zeros((200, m.nu))
     a = compare.run_open_loop(MujocoBiped("world", ramp_rad=ramp, mj_model=m), q0, np.zeros(m.nv), taus, "mujoco")
     with BulletBiped("world", ramp_rad=ramp, mj_model=m) as bb:
@@ -288,18 +295,11 @@ def test_height_field_contact_where_free_fall_says():
     ramp = np.deg2rad(5.0)
     prof = 0.03 + terrain_lib.GRID_X_M * np.tan(ramp)
     m = model_lib.load_model("world")
-    q0 = np.zeros(m.nq)
-    q0[model_lib.ROOT_Z] = 1.18 + 0.10
-    d = mujoco.MjData(m)
-    d.qpos[:] = q0
-    mujoco.mj_kinematics(m, d)
-    sph = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, g) for side in model_lib.FOOT_CONTACT_GEOMS for g in side]
-    c = d.geom_xpos[sph]
-    drop = np.min(c[:, 2] - 0.03 - c[:, 0] * np.tan(ramp) - model_lib.CONTACT_SPHERE_RADIUS_M / np.cos(ramp))
+    q0, t_expected = _stand_pose_drop(m, 0.10, ramp, offset_m=0.03)
     with BulletBiped("world", mj_model=m, ground_profile_m=prof) as bb:
         tr = compare.run_open_loop(bb, q0, np.zeros(m.nv), np.zeros((250, m.nu)), "bullet")
     t_touch = tr.time_s[np.flatnonzero(tr.foot_force_n.sum(1) > 0.0)[0]]
-    assert abs(t_touch - np.sqrt(2 * drop / 9.81)) <= 2e-3
+    assert abs(t_touch - t_expected) <= 2e-3
 
 
 def test_noisy_transfer_scores_like_the_evaluation():

@@ -53,51 +53,44 @@ def main(argv=None) -> int:
     sweep = () if args.solref_sweep is None else (tuple(args.solref_sweep) or (0.005, 0.01, 0.02))
     run_all(args.out, use_mjx=not args.no_mjx, use_env=not args.no_env, env_speeds_mps=tuple(args.env_speeds),
             solref_timeconsts_s=sweep)
-    if args.transfer:
+    if args.transfer or args.transfer_imitation or args.transfer_noisy:
         import json
         from pathlib import Path
 
-        from mjx_biped.env import BipedEnv
         from mjx_biped.parity import envloop, transfer
-        if args.policy is None:
-            env = BipedEnv(torso_actuation="world", reward_preset="authors")
-            policy, label = envloop.ReferencePD(env), "scripted ReferencePD (not a trained policy)"
-        else:
+        out = Path(args.out)
+        pol = None
+        if args.policy is not None:
             from mjx_biped.eval import policy as eval_policy
             pol = eval_policy.untrained("config1") if args.policy == "untrained" else eval_policy.load(args.policy)
-            env, policy, label = transfer.env_for(pol), transfer.CheckpointPolicy(pol), pol.label
-        rows = transfer.transfer_grid(env, policy, args.transfer_speeds, args.transfer_ramps,
+            policy = transfer.CheckpointPolicy(pol)
+    if args.transfer:
+        if pol is None:
+            from mjx_biped.env import BipedEnv
+            env = BipedEnv(torso_actuation="world", reward_preset="authors")
+            scripted, label = envloop.ReferencePD(env), "scripted ReferencePD (not a trained policy)"
+        else:
+            env, scripted, label = transfer.env_for(pol), policy, pol.label
+        rows = transfer.transfer_grid(env, scripted, args.transfer_speeds, args.transfer_ramps,
                                       trials=args.transfer_trials, episode_s=args.transfer_episode_s)
-        (Path(args.out) / "transfer.json").write_text(json.dumps({"policy": label, "rows": rows}, indent=1))
+        (out / "transfer.json").write_text(json.dumps({"policy": label, "rows": rows}, indent=1))
         print(f"policy transfer, {label}:")
         print(transfer.table(rows))
     if args.transfer_imitation:
-        import json
-        from pathlib import Path
-
-        from mjx_biped.eval import policy as eval_policy
-        from mjx_biped.parity import transfer
-        pol = eval_policy.untrained("config1") if args.policy == "untrained" else eval_policy.load(args.policy)
-        summ = transfer.imitation_transfer(transfer.env_for(pol), transfer.CheckpointPolicy(pol))
-        (Path(args.out) / "transfer_imitation.json").write_text(json.dumps(
+        summ = transfer.imitation_transfer(transfer.env_for(pol), policy)
+        (out / "transfer_imitation.json").write_text(json.dumps(
             {"policy": pol.label, **{sim: x["scalars"] for sim, x in summ.items()}}, indent=1, default=float))
         print(f"imitation in both simulators, {pol.label} (RMSE against the reference, deg):")
         print(transfer.imitation_table(summ))
     if args.transfer_noisy:
-        import json
-        from pathlib import Path
-
-        from mjx_biped.eval import policy as eval_policy
-        from mjx_biped.parity import transfer
-        pol = eval_policy.untrained("config1") if args.policy == "untrained" else eval_policy.load(args.policy)
-        rows = transfer.noisy_transfer_grid(transfer.noisy_env_for(pol), transfer.CheckpointPolicy(pol),
-                                            args.noisy_planes, args.noisy_resolutions, args.noisy_amplitudes,
-                                            args.noisy_speeds, trials=args.transfer_trials,
-                                            hfield_internal_edge=not args.raw_height_field)
-        (Path(args.out) / "transfer_noisy.json").write_text(json.dumps(
-            {"policy": pol.label, "hfield_internal_edge": not args.raw_height_field, "rows": rows}, indent=1))
         from mjx_biped.parity.plots import plot_noisy_transfer
-        plot_noisy_transfer({pol.label: rows}, Path(args.out) / "transfer_noisy.png")
+        rows = transfer.noisy_transfer_grid(transfer.noisy_env_for(pol), policy, args.noisy_planes,
+                                            args.noisy_resolutions, args.noisy_amplitudes, args.noisy_speeds,
+                                            trials=args.transfer_trials,
+                                            hfield_internal_edge=not args.raw_height_field)
+        (out / "transfer_noisy.json").write_text(json.dumps(
+            {"policy": pol.label, "hfield_internal_edge": not args.raw_height_field, "rows": rows}, indent=1))
+        plot_noisy_transfer({pol.label: rows}, out / "transfer_noisy.png")
         print(f"noisy-plane transfer, {pol.label}:")
         print(transfer.noisy_table(rows))
     print(f"wrote {args.out}/summary.json and plots in {time.perf_counter() - t0:.1f} s")

@@ -28,6 +28,36 @@ from mjx_biped.parity import envloop
 from mjx_biped.parity.bullet import BulletBiped
 
 
+def _run_episode(sim, env, reset_state, policy, n_steps, step_fn, bullet_ground=None, goal_m=None):
+    """One episode of ``policy`` from ``reset_state``: on the MJX environment (``sim == "mjx"``) or on a fresh
+    PyBullet twin built with ``bullet_ground`` (``BulletBiped`` keyword arguments: ramp or height field)."""
+    if hasattr(policy, "reset"):
+        policy.reset()
+    if sim == "mjx":
+        return envloop.run_mjx_episode(env, reset_state, policy, n_steps, step_fn=step_fn, goal_m=goal_m)
+    with BulletBiped(env.config.torso_actuation, **(bullet_ground or {})) as b:
+        return envloop.run_twin_episode(env, b, reset_state, policy, n_steps, sim, goal_m=goal_m)
+
+
+def _held_trace(first, per_step, n_steps) -> np.ndarray:
+    """``[n_steps + 1, ...]``: ``first`` (the reset state's value), then the episode's ``per_step`` values,
+    the last one held after an episode that stopped early (goal or fall)."""
+    per_step = np.asarray(per_step, float)
+    out = np.empty((n_steps + 1,) + per_step.shape[1:])
+    k = per_step.shape[0]
+    out[0], out[1:k + 1] = first, per_step
+    out[k + 1:] = out[k]
+    return out
+
+
+def _terminated_trace(ep, n_steps) -> np.ndarray:
+    """``[n_steps + 1]`` bool: true from the trace index of the fall step on (the evaluation's convention)."""
+    term = np.zeros(n_steps + 1, bool)
+    if ep.terminated_step is not None:
+        term[ep.terminated_step + 1:] = True
+    return term
+
+
 def _episode_result(ep, v_cmd, dt, n_steps) -> dict:
     k = ep.traj.qpos.shape[0]
     x = ep.traj.qpos[:, 0]
@@ -49,13 +79,7 @@ def transfer_grid(env, policy, speeds_mps, ramps_deg, trials: int = 1, episode_s
             for trial in range(trials):
                 st = reset(jax.random.PRNGKey(seed + trial), speed_mps=v, ramp_rad=float(np.deg2rad(ramp)))
                 for sim in ("mjx", "bullet"):
-                    if hasattr(policy, "reset"):
-                        policy.reset()
-                    if sim == "mjx":
-                        ep = envloop.run_mjx_episode(env, st, policy, n, step_fn=step)
-                    else:
-                        with BulletBiped(env.config.torso_actuation, ramp_rad=float(np.deg2rad(ramp))) as b:
-                            ep = envloop.run_twin_episode(env, b, st, policy, n, "bullet")
+                    ep = _run_episode(sim, env, st, policy, n, step, {"ramp_rad": float(np.deg2rad(ramp))})
                     rows.append({"speed_mps": float(v), "ramp_deg": float(ramp), "trial": trial, "sim": sim,
                                  **_episode_result(ep, v, env.config.ctrl_dt_s, n)})
     return rows
@@ -83,14 +107,7 @@ def imitation_transfer(env, policy, speeds_mps=None, trials: int = 3, duration_s
             st = reset(jax.random.PRNGKey(seed + trial), speed_mps=v, ramp_rad=0.0)
             speed_per_trial.append(float(v))
             for sim in traces:
-                if hasattr(policy, "reset"):
-                    policy.reset()
-                if sim == "mjx":
-                    ep = envloop.run_mjx_episode(env, st, policy, n, step_fn=step)
-                else:
-                    with BulletBiped(env.config.torso_actuation) as b:
-                        ep = envloop.run_twin_episode(env, b, st, policy, n, "bullet")
-                traces[sim].append(_padded_trace(ep, st, n))
+                traces[sim].append(_padded_trace(_run_episode(sim, env, st, policy, n, step), st, n))
     out = {}
     for sim, tr in traces.items():
         q7 = np.stack([t[0] for t in tr])
@@ -105,17 +122,10 @@ def _padded_trace(ep, reset_state, n_steps):
     """(q7 [T + 1, 7], phase [T + 1], terminated [T + 1]) from the reset state on; an episode that ended early
     holds its last values and counts as terminated from its fall on."""
     from mjx_biped import model as model_lib
-    k = ep.traj.qpos.shape[0]
-    q = np.empty((n_steps + 1, 7))
-    ph = np.empty(n_steps + 1)
-    q[0] = np.asarray(reset_state.pipeline_state.qpos, float)[model_lib.QPOS_JOINTS]
-    ph[0] = float(reset_state.info["phase"])
-    q[1:k + 1], ph[1:k + 1] = ep.traj.qpos[:, model_lib.QPOS_JOINTS], ep.phase
-    q[k + 1:], ph[k + 1:] = q[k], ph[k]
-    term = np.zeros(n_steps + 1, bool)
-    if ep.terminated_step is not None:
-        term[ep.terminated_step + 1:] = True
-    return q, ph, term
+    joints = model_lib.QPOS_JOINTS
+    q = _held_trace(np.asarray(reset_state.pipeline_state.qpos, float)[joints], ep.traj.qpos[:, joints], n_steps)
+    ph = _held_trace(float(reset_state.info["phase"]), ep.phase, n_steps)
+    return q, ph, _terminated_trace(ep, n_steps)
 
 
 def imitation_table(summaries: dict, speeds_mps=None) -> str:
@@ -166,15 +176,9 @@ def noisy_transfer_grid(env, policy, planes, resolutions_m, amplitudes_m, speeds
                            terrain_amplitude_m=amp)       # PyBullet's height field carries no ramp
                 profile = np.asarray(env.terrain_profile(st.info), float)
                 for sim in sims:
-                    if hasattr(policy, "reset"):
-                        policy.reset()
-                    if sim == "mjx":
-                        ep = envloop.run_mjx_episode(env, st, policy, n, step_fn=step, goal_m=metrics.GOAL_M)
-                    else:
-                        ground = {} if sim == "bullet_plane" else {"ground_profile_m": profile,
-                                                                   "hfield_internal_edge": hfield_internal_edge}
-                        with BulletBiped(env.config.torso_actuation, **ground) as b:
-                            ep = envloop.run_twin_episode(env, b, st, policy, n, sim, goal_m=metrics.GOAL_M)
+                    ground = None if sim == "bullet_plane" else {"ground_profile_m": profile,
+                                                                 "hfield_internal_edge": hfield_internal_edge}
+                    ep = _run_episode(sim, env, st, policy, n, step, ground, goal_m=metrics.GOAL_M)
                     rows.append({"plane": plane, "resolution_m": None if plane == "flat" else res, "amplitude_m": amp,
                                  "speed_mps": float(v), "trial": trial, "sim": sim, **_noisy_result(ep, st, n, dt)})
     return rows
@@ -183,14 +187,9 @@ def noisy_transfer_grid(env, policy, planes, resolutions_m, amplitudes_m, speeds
 def _noisy_result(ep, reset_state, n_steps, dt) -> dict:
     """The evaluation's noisy-plane scores of one episode (trace = reset state + every step run);
     ``episode_s``: the time it ran, to the goal, the fall or the time limit."""
-    x0 = float(reset_state.pipeline_state.qpos[0])
+    x = _held_trace(float(reset_state.pipeline_state.qpos[0]), ep.traj.qpos[:, 0], n_steps)[None]
+    term = _terminated_trace(ep, n_steps)[None]
     k = ep.traj.qpos.shape[0]
-    x = np.full((1, n_steps + 1), np.nan)
-    x[0, 0], x[0, 1:k + 1] = x0, ep.traj.qpos[:, 0]
-    x[0, k + 1:] = x[0, k]                                     # stopped at the goal or the fall: hold
-    term = np.zeros((1, n_steps + 1), bool)
-    if ep.terminated_step is not None:
-        term[0, ep.terminated_step + 1:] = True
     return {"success": bool(metrics.goal_success(x, term, n_steps)[0]),
             "range_m": float(metrics.max_range(x, term, n_steps)[0]), "episode_s": k * dt}
 
