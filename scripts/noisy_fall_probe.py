@@ -21,7 +21,7 @@ import numpy as np
 
 from mjx_biped import model as model_lib, terrain as terrain_lib
 from mjx_biped.env.biped import BipedEnv
-from mjx_biped.eval import demos as demos_lib, policy as pol_lib, suite
+from mjx_biped.eval import policy as pol_lib, suite
 from mjx_biped.ppo import rollout as rollout_lib
 
 GOAL_M = 10.0
@@ -64,10 +64,9 @@ def main(argv=None):
     args = ap.parse_args(argv)
     speeds = np.repeat(np.asarray(args.speeds_mps, np.float32), args.trials)
     tid = terrain_lib.terrain_id(args.plane, args.resolution_m)
-    noisy_demo = [d for d in demos_lib.make_demos(("noisy",)) if d.name == "noisy"]
     for ckpt in args.checkpoints:
         pol = pol_lib.load(ckpt)
-        cfg = suite.env_config_for(pol, "noisy", noisy_demo)
+        cfg = suite.demo_env_config(pol, "noisy")
         env = BipedEnv(cfg)
         n = int(round(args.duration_s / env.dt))
         x, h, pitch, term, knee, force = rollout(pol, env, speeds, tid, args.amplitude_m, n)

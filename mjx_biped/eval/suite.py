@@ -119,6 +119,13 @@ def env_config_for(policy, terrain: str, on, noisy_contact: str = "planes", solv
                          f"this EnvConfig: {e}") from e
 
 
+def demo_env_config(policy, demo_name: str):
+    """The evaluation environment of one full-size demo (e.g. "noisy") for ``policy``, as ``env_config_for``
+    builds it for that demo alone: for tools that run the demo's ground outside the suite."""
+    demo = [d for d in demos_lib.make_demos((demo_name,)) if d.name == demo_name]
+    return env_config_for(policy, demo[0].terrain, demo)
+
+
 def plan(demo_list, merge_table: str = "off") -> list[tuple[str, tuple]]:
     """The pools of a run, in demo order: ``[(environment terrain, (demo, ...)), ...]``. Every demo is its own
     pool on its terrain's environment, except that ``merge_table`` (one of ``MERGES``) "all" puts the Table-1

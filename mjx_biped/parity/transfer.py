@@ -265,9 +265,8 @@ def env_for(policy):
 
 
 def noisy_env_for(policy):
-    """The evaluation's noisy-plane environment for the policy (``eval.suite.env_config_for``: its training
+    """The evaluation's noisy-plane environment for the policy (``eval.suite.demo_env_config``: its training
     environment with the noisy ground of per-sphere planes and the noisy demo's durations)."""
     from mjx_biped.env import BipedEnv
-    from mjx_biped.eval import demos as demos_lib, suite
-    noisy = [d for d in demos_lib.make_demos(("noisy",)) if d.name == "noisy"]
-    return BipedEnv(suite.env_config_for(policy, "noisy", noisy))
+    from mjx_biped.eval import suite
+    return BipedEnv(suite.demo_env_config(policy, "noisy"))
