@@ -158,6 +158,17 @@ class _LogStd(nn.Module):
         return self.param("log_std", lambda _: jnp.full((self.size,), jnp.log(self.init_std)))
 
 
+SEQUENCE_UNROLL = 16     # time steps of a training segment written out per scan iteration (the paper's T is 16)
+
+
+def _gate_weights(head_params):
+    """(W_x [D, 4L], W_h [L, 4L], b [4L]) of a ``_RecurrentHead``'s ``nn.OptimizedLSTMCell``, its gates
+    concatenated in the cell's order i, f, g, o (the bias is on the hidden-state projection, as in flax)."""
+    cell = head_params["params"]["lstm"]
+    cat = lambda kind, leaf: jnp.concatenate([cell[f"{kind}{gate}"][leaf] for gate in "ifgo"], axis=-1)
+    return cat("i", "kernel"), cat("h", "kernel"), cat("h", "bias")
+
+
 def make_lstm(cfg: NetworkConfig, observation_size: int, action_size: int,
               normalize_observations: bool = True) -> ActorCritic:
     hidden_init, mean_init, value_out_init = _kernel_inits(cfg)
@@ -203,19 +214,32 @@ def make_lstm(cfg: NetworkConfig, observation_size: int, action_size: int,
         return {"policy": cp, "value": cv}, dist_params, value
 
     def sequence(norm, params, carry0, obs, reset):
-        """Same values as ``step`` applied over time. Only the two LSTM cells are scanned; the dense layers run
-        once on all T steps (fewer, larger kernels: on a GPU a minibatch step is bound by kernel launches)."""
+        """Same values as ``step`` applied over time, computed the way cuDNN computes an LSTM layer: the input
+        projections of all T steps and of both cells (policy and value) as one matrix product before the scan;
+        in the scan one batched product of the two cells' hidden states, the gates and the carry reset; the
+        dense heads once on all T steps after it. A recurrent minibatch step on a GPU is bound by the number
+        of kernels and loop iterations, not by arithmetic (bench/network_step.py, docs/performance.md).
+        ``step`` stays flax's cell, so the test of this function against a loop of ``step``
+        (tests/test_ppo.py) checks it against flax's own LSTM."""
         x = pre(obs, norm)
         pp, pv = params["policy"]["net"], params["value"]
+        w_x, w_h, b = (jnp.stack(w) for w in zip(_gate_weights(pp), _gate_weights(pv)))  # cells on axis 0
+        x_gates = jnp.einsum("tbd,kdg->tkbg", x, w_x) + b[None, :, None, :]             # [T, 2, B, 4L]
+        stack = lambda i: jnp.stack([carry0["policy"][i], carry0["value"][i]])           # [2, B, L]
 
-        def body(carry, xs):
-            xt, rt = xs
-            cp, hp = pol.apply(pp, _reset(carry["policy"], rt), xt, method=_RecurrentHead.cell)
-            cv, hv = val.apply(pv, _reset(carry["value"], rt), xt, method=_RecurrentHead.cell)
-            return {"policy": cp, "value": cv}, (hp, hv)
-        _, (hp, hv) = jax.lax.scan(body, carry0, (x, reset))
-        return outputs(params, pol.apply(pp, hp, method=_RecurrentHead.head),
-                       val.apply(pv, hv, method=_RecurrentHead.head))
+        def body(ch, xs):
+            xg, rt = xs
+            keep = (1.0 - rt.astype(jnp.float32))[None, :, None]
+            c, h = ch[0] * keep, ch[1] * keep
+            gi, gf, gg, go = jnp.split(xg + jnp.einsum("kbl,klg->kbg", h, w_h), 4, axis=-1)
+            c = jax.nn.sigmoid(gf) * c + jax.nn.sigmoid(gi) * jnp.tanh(gg)
+            h = jax.nn.sigmoid(go) * jnp.tanh(c)
+            return (c, h), h
+        # unrolled: on a GPU every iteration of a while loop costs a round trip of its predicate to the host
+        _, hs = jax.lax.scan(body, (stack(0), stack(1)), (x_gates, reset),
+                             unroll=min(x.shape[0], SEQUENCE_UNROLL))                     # [T, 2, B, L]
+        return outputs(params, pol.apply(pp, hs[:, 0], method=_RecurrentHead.head),
+                       val.apply(pv, hs[:, 1], method=_RecurrentHead.head))
 
     return ActorCritic(cfg, observation_size, action_size, dist, init, initial_carry, step, sequence)
 
