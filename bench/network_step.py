@@ -3,6 +3,7 @@
     python bench/network_step.py                                    # config1, config2, config3, gpu-paper shapes
     python bench/network_step.py --unroll-length 2 --num-envs 4096  # the shapes of another recipe
     python bench/network_step.py --configs config2 --json out.json
+    python bench/network_step.py --sequence-unroll 1 16             # the LSTMs' training pass, scan unrolled or not
 
 For each configuration, with the shapes the trainer uses (``--num-envs`` environments acting, minibatches of
 ``--minibatch-size`` samples; a recurrent minibatch is ``minibatch / unroll_length`` whole segments of
@@ -41,7 +42,8 @@ def _timed(fn, *args, repeats: int):
 
 
 def time_config(name: str, *, preset: str, obs_size: int, action_size: int, num_envs: int | None,
-                unroll_length: int | None, minibatch_size: int | None, steps: int, repeats: int) -> dict:
+                unroll_length: int | None, minibatch_size: int | None, steps: int, repeats: int,
+                sequence_unroll: int = 1) -> dict:
     import jax
     import jax.numpy as jnp
     import optax
@@ -51,7 +53,8 @@ def time_config(name: str, *, preset: str, obs_size: int, action_size: int, num_
 
     over = {k: v for k, v in dict(num_envs=num_envs, unroll_length=unroll_length,
                                   minibatch_size=minibatch_size).items() if v is not None}
-    cfg = configs.make_config(name, preset=preset, ppo_overrides=over)
+    cfg = configs.make_config(name, preset=preset, ppo_overrides=over,
+                              network_overrides=dict(sequence_unroll=sequence_unroll))
     p = cfg.ppo
     nets = networks.make_actor_critic(cfg.network, obs_size, action_size)
     params = nets.init(jax.random.PRNGKey(0))
@@ -94,7 +97,8 @@ def time_config(name: str, *, preset: str, obs_size: int, action_size: int, num_
     sgd_compile_s, sgd_s = _timed(sgd_steps, params, opt_state, repeats=repeats)
     sgd_step_s = sgd_s / steps
     n_sgd = p.num_epochs * p.samples_per_update // p.minibatch_size
-    return dict(config=name, network=cfg.network.kind, lstm_size=cfg.network.lstm_size, num_envs=p.num_envs,
+    return dict(config=name, network=cfg.network.kind, lstm_size=cfg.network.lstm_size,
+                sequence_unroll=sequence_unroll if nets.recurrent else None, num_envs=p.num_envs,
                 unroll_length=p.unroll_length, minibatch_size=p.minibatch_size, epochs=p.num_epochs,
                 sgd_steps_per_update=n_sgd, act_ms=1e3 * act_s, act_compile_s=act_compile_s,
                 sgd_step_ms=1e3 * sgd_step_s, sgd_compile_s=sgd_compile_s,
@@ -108,6 +112,8 @@ def main(argv=None):
     ap.add_argument("--num-envs", type=int)
     ap.add_argument("--unroll-length", type=int)
     ap.add_argument("--minibatch-size", type=int)
+    ap.add_argument("--sequence-unroll", type=int, nargs="+", default=[1],
+                    help="the LSTM configurations' network.sequence_unroll; several: a row each")
     ap.add_argument("--steps", type=int, default=64, help="SGD steps per timed scan")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--obs-size", type=int, help="observation size (default: the biped environment's)")
@@ -123,21 +129,29 @@ def main(argv=None):
     dev = jax.devices()[0]
     print(f"device: {dev.device_kind} ({jax.default_backend()}), jax {jax.__version__}; "
           f"observation {obs_size}, action {action_size}")
-    rows = [time_config(c, preset=args.preset, obs_size=obs_size, action_size=action_size, num_envs=args.num_envs,
-                        unroll_length=args.unroll_length, minibatch_size=args.minibatch_size, steps=args.steps,
-                        repeats=args.repeats) for c in args.configs]
-    head = (f"{'config':10s}{'network':>10s}{'envs x T':>12s}{'minibatch':>10s}{'act ms':>9s}{'sgd step ms':>12s}"
+    from mjx_biped.ppo import configs as configs_lib
+    rows = []
+    for c in args.configs:
+        recurrent = configs_lib.make_config(c, preset=args.preset).network.recurrent
+        for u in (args.sequence_unroll if recurrent else [1]):
+            rows.append(time_config(c, preset=args.preset, obs_size=obs_size, action_size=action_size,
+                                    num_envs=args.num_envs, unroll_length=args.unroll_length,
+                                    minibatch_size=args.minibatch_size, steps=args.steps, repeats=args.repeats,
+                                    sequence_unroll=u))
+    head = (f"{'config':10s}{'network':>14s}{'envs x T':>12s}{'minibatch':>10s}{'act ms':>9s}{'sgd step ms':>12s}"
             f"{'sgd/update':>11s}{'act ms/upd':>11s}{'sgd ms/upd':>11s}{'vs first':>9s}")
     print(head)
     base = rows[0]["per_update_act_ms"] + rows[0]["per_update_sgd_ms"]
     for r in rows:
-        net = "mlp" if r["network"] == "mlp" else f"lstm{r['lstm_size']}"
+        net = "mlp" if r["network"] == "mlp" else f"lstm{r['lstm_size']} u{r['sequence_unroll']}"
         tot = r["per_update_act_ms"] + r["per_update_sgd_ms"]
-        print(f"{r['config']:10s}{net:>10s}{r['num_envs']:>7d} x {r['unroll_length']:<2d}{r['minibatch_size']:>10d}"
+        print(f"{r['config']:10s}{net:>14s}{r['num_envs']:>7d} x {r['unroll_length']:<2d}{r['minibatch_size']:>10d}"
               f"{r['act_ms']:9.3f}{r['sgd_step_ms']:12.3f}{r['sgd_steps_per_update']:11d}"
               f"{r['per_update_act_ms']:11.1f}{r['per_update_sgd_ms']:11.1f}{tot / base:8.2f}x")
     print("compile s (act / sgd scan): " + ", ".join(
         f"{r['config']} {r['act_compile_s']:.1f} / {r['sgd_compile_s']:.1f}" for r in rows))
+    print("act: one policy step on all environments; sgd step: loss, gradient and Adam on one minibatch, inside a "
+          "scan of steps; per update: every epoch run")
     res = dict(device=dev.device_kind, backend=jax.default_backend(), jax=jax.__version__, rows=rows)
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=2))

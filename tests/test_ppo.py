@@ -53,6 +53,7 @@ def small_cfg(name="config1", net_extra=None, **ppo):
     (dict(ppo_overrides=dict(learning_rate=Schedule(3e-4, None, "linear"))), "needs an end"),
     (dict(ppo_overrides=dict(learning_rate=Schedule(3e-4, 1e-4, "cosine"))), "unknown schedule kind"),
     (dict(network_overrides=dict(action_distribution="beta")), "unknown action distribution"),
+    (dict(name="config2", network_overrides=dict(sequence_unroll=0)), "sequence_unroll must be >= 1, got 0"),
 ])
 def test_bad_configs_fail_with_clear_message(kwargs, match):
     kwargs = dict(kwargs)
@@ -287,11 +288,13 @@ def test_rollout_progress_resets_and_logprob_consistency(name, dist):
     np.testing.assert_allclose(a, expect_a, rtol=1e-6)
 
 
-def test_lstm_truncated_backprop_equals_an_explicit_loop_of_steps():
-    """The training-time pass over a segment (``nets.sequence``: the cell scanned, the head on all steps, the
-    carry zeroed where an episode starts) has the values and the gradient of an explicit Python loop of
-    one-step calls (``nets.step``) from the same initial carry - including a reset inside the segment."""
-    cfg = small_cfg("config2")
+@pytest.mark.parametrize("sequence_unroll", [1, 4])
+def test_lstm_truncated_backprop_equals_an_explicit_loop_of_steps(sequence_unroll):
+    """The training-time pass over a segment (``nets.sequence``: the two cells' gates computed together and
+    scanned, the heads on all steps, the carry zeroed where an episode starts) has the values and the gradient
+    of an explicit Python loop of one-step calls (``nets.step``: flax's LSTM cell) from the same initial carry -
+    including a reset inside the segment; unrolling the scan (4 steps per iteration of 6) changes nothing."""
+    cfg = small_cfg("config2", net_extra=dict(sequence_unroll=sequence_unroll))
     nets = networks.make_actor_critic(cfg.network, 9, 2)
     params = nets.init(jax.random.PRNGKey(0))
     norm = running_statistics.init_state(specs.Array((9,), jnp.dtype("float32")))

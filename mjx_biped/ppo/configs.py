@@ -66,6 +66,9 @@ class NetworkConfig:
     are clipped to [-1, 1] before they reach the environment; log-probabilities are those of the unclipped
     sample (Stable-Baselines3's DiagGaussian, what the authors trained with). "tanh_normal": brax's
     tanh-squashed Gaussian with a state-dependent softplus std.
+    ``sequence_unroll`` (lstm only, speed, not values): time steps of a training segment written out per
+    iteration of the scan in ``sequence`` (``lax.scan``'s ``unroll``); on a GPU each loop iteration has a fixed
+    cost, on a CPU unrolling only lengthens compilation (bench/network_step.py times both).
     """
     kind: str = "mlp"
     policy_hidden: tuple[int, ...] = (256, 256)
@@ -75,6 +78,7 @@ class NetworkConfig:
     action_distribution: str = "clipped_normal"
     init_std: float = 1.0
     kernel_init: str = "orthogonal"  # "orthogonal" (SB3: gain sqrt 2, policy mean 0.01) or "lecun_uniform" (brax)
+    sequence_unroll: int = 1
 
     KINDS = ("mlp", "lstm")
     DISTRIBUTIONS = ("clipped_normal", "tanh_normal")
@@ -297,6 +301,8 @@ def validate(cfg: TrainConfig, num_devices: int = 1) -> None:
         raise ConfigError(f"unknown kernel_init {n.kernel_init!r}; known: {', '.join(NetworkConfig.INITS)}")
     if any(int(h) < 1 for h in n.policy_hidden + n.value_hidden):
         raise ConfigError(f"hidden layer sizes must be >= 1: {n.policy_hidden}, {n.value_hidden}")
+    if n.sequence_unroll < 1:
+        raise ConfigError(f"network.sequence_unroll must be >= 1, got {n.sequence_unroll}")
     if n.kind == "lstm" and n.lstm_size < 1:
         raise ConfigError("an lstm network needs lstm_size >= 1")
     if n.kind == "mlp" and n.lstm_size:

@@ -158,9 +158,6 @@ class _LogStd(nn.Module):
         return self.param("log_std", lambda _: jnp.full((self.size,), jnp.log(self.init_std)))
 
 
-SEQUENCE_UNROLL = 16     # time steps of a training segment written out per scan iteration (the paper's T is 16)
-
-
 def _gate_weights(head_params):
     """(W_x [D, 4L], W_h [L, 4L], b [4L]) of a ``_RecurrentHead``'s ``nn.OptimizedLSTMCell``, its gates
     concatenated in the cell's order i, f, g, o (the bias is on the hidden-state projection, as in flax)."""
@@ -235,9 +232,8 @@ def make_lstm(cfg: NetworkConfig, observation_size: int, action_size: int,
             c = jax.nn.sigmoid(gf) * c + jax.nn.sigmoid(gi) * jnp.tanh(gg)
             h = jax.nn.sigmoid(go) * jnp.tanh(c)
             return (c, h), h
-        # unrolled: on a GPU every iteration of a while loop costs a round trip of its predicate to the host
         _, hs = jax.lax.scan(body, (stack(0), stack(1)), (x_gates, reset),
-                             unroll=min(x.shape[0], SEQUENCE_UNROLL))                     # [T, 2, B, L]
+                             unroll=min(x.shape[0], cfg.sequence_unroll))                 # [T, 2, B, L]
         return outputs(params, pol.apply(pp, hs[:, 0], method=_RecurrentHead.head),
                        val.apply(pv, hs[:, 1], method=_RecurrentHead.head))
 
