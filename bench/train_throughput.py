@@ -4,6 +4,7 @@
     python bench/train_throughput.py --preset gpu --total-steps 3000000                 # another recipe, shorter
     python bench/train_throughput.py --env toy --preset cpu-smoke --num-envs 256        # CPU, quick
     python bench/train_throughput.py --env-override solver.cholesky=unrolled --env-override solver.linesearch=while
+    python bench/train_throughput.py --config config2 --num-envs 4096 --unroll-length 2 --sequence-unroll 2
     python bench/train_throughput.py --population 6                    # + 6 seeds as one program, side by side
     python bench/train_throughput.py --population 6 --population-configs config1 decay025 decay05 norsi ppo_baseline
 
@@ -89,6 +90,7 @@ def main(argv=None):
     ap.add_argument("--total-steps", type=int)
     ap.add_argument("--env-override", action="append", default=[], metavar="PATH=VALUE",
                     help="an environment-config field, as train.py's (e.g. solver.cholesky=unrolled); repeatable")
+    ap.add_argument("--sequence-unroll", type=int, help="LSTM configurations: network.sequence_unroll (speed only)")
     ap.add_argument("--env-seconds", type=float, default=10.0, help="how long to time env-only stepping")
     ap.add_argument("--population", type=int, default=0, metavar="N",
                     help="also train N seeds as one population and print it beside the single run")
@@ -106,11 +108,13 @@ def main(argv=None):
                                   minibatch_size=args.minibatch_size, num_epochs=args.epochs,
                                   total_env_steps=args.total_steps).items() if v is not None}
     env_over = dict(configs.parse_env_override(x) for x in args.env_override)
+    net_over = {} if args.sequence_unroll is None else dict(sequence_unroll=args.sequence_unroll)
 
     def bench_config(name, log=print):     # no checkpoints or logs; the CPU Cholesky guard as in train.py
         return configs.cpu_safe_cholesky(configs.make_config(
             name, preset=args.preset, env=args.env, checkpoint_every_updates=0, log_every_updates=10**9,
-            ppo_overrides=over, env_overrides=env_over), jax.default_backend(), len(jax.devices()), log=log)
+            ppo_overrides=over, env_overrides=env_over, network_overrides=net_over), jax.default_backend(),
+            len(jax.devices()), log=log)
     cfg = bench_config(args.config)
     configs.validate(cfg, len(jax.devices()))
     dev = jax.devices()[0]

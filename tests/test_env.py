@@ -58,6 +58,7 @@ def noisy_envs():
     ({"command.speed_range_mps": (-1.0, 2.0)}, "command.speed_range_mps"),
     ({"terrain.noisy_resolution_m": 0.3}, "terrain.noisy_resolution_m"),
     ({"reward.torque_reduction": "max"}, "reward.torque_reduction"),
+    ({"reward.contact_weight": -0.1}, "reward.contact_weight"),
     ({"reward.speed_wieght": 1.0}, r"no field 'reward.speed_wieght'.*'reward.speed_weight'"),
     ({"terrain": "noisy", "solver_loop": "scan"}, "solver.loop='scan'"),   # the flat layout's names, checked
 ])
@@ -103,6 +104,7 @@ def test_presets_resolve_and_explicit_values_win():
     assert pr.imitation_vel_weights == (0.15, 0.15, 0.05) and ar.imitation_vel_weights == (0.15, 0.15, 0.1)
     assert (pr.speed_exp_scale, ar.speed_exp_scale) == (3.0, 2.0)
     assert (pr.torque_reduction, ar.torque_reduction) == ("sum", "mean")
+    assert (pr.contact_weight, ar.contact_weight) == (1.0, 0.6)
     assert pr.terminate_height_range_m == (0.75, 1.25) and ar.terminate_height_range_m == (0.8, 1.45)
     assert (p.command.speed_range_mps, a.command.speed_range_mps) == ((0.0, 2.0), (0.2, 2.2))
     assert (p.reset.rsi_window_s, a.reset.rsi_window_s) == (0.0, 0.5)
@@ -204,6 +206,9 @@ def test_gait_phase_and_contact_by_hand():
     want = 0.5 * sig(-20 * abs(0.02 - 0.15)) + 0.5 * sig(2 * (1 - 2))
     assert float(R.contact(F(800, 0), jnp.array([1.0, 0.0]), clear, CFG)) == pytest.approx(want, rel=1e-6)
     assert float(R.contact(F(0, 0), jnp.array([0.0, 0.0]), clear, CFG)) == 0.0
+    # the authors' code weights the term 0.6 (the paper's equation: 1)
+    assert float(R.contact(F(300, 400), jnp.array([3.0, 4.0]), clear, CFG_A)) == pytest.approx(0.6 * sig(2 * 3),
+                                                                                             rel=1e-6)
 
 
 def test_speed_torque_and_total_by_hand():

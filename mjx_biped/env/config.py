@@ -16,6 +16,7 @@ paper and the authors' code set differently (FACTS.md) default to ``None`` and a
 Differences between the presets (paper -> authors):
   * ankle velocity imitation weight 0.05 -> 0.1;
   * speed reward 0.6 exp(-3 |v - v*|) -> 0.6 exp(-2 |v - v*|);
+  * contact term weight 1 (the paper's equation has none) -> 0.6;
   * torque penalty sum_j |tau_j| / 1000 -> mean_j |tau_j| / 1000;
   * alive band [0.95, 1.25] m -> [0.98, 1.30] m; termination |pitch| > 0.9 rad, z > 1.25 m, z < 0.75 m ->
     |pitch| > 0.98 rad, z > 1.45 m, z < 0.8 m. (The paper's alive equation also lists -0.5 on (1.25, 1.45],
@@ -48,6 +49,7 @@ _PRESET_VALUES = {
     "paper": {
         "reward.imitation_vel_weights": (0.15, 0.15, 0.05),
         "reward.speed_exp_scale": 3.0,
+        "reward.contact_weight": 1.0,
         "reward.torque_reduction": "sum",
         "reward.alive_band_m": (0.95, 1.25),
         "reward.terminate_pitch_rad": 0.9,
@@ -59,6 +61,7 @@ _PRESET_VALUES = {
     "authors": {
         "reward.imitation_vel_weights": (0.15, 0.15, 0.1),
         "reward.speed_exp_scale": 2.0,
+        "reward.contact_weight": 0.6,
         "reward.torque_reduction": "mean",
         "reward.alive_band_m": (0.98, 1.30),
         "reward.terminate_pitch_rad": 0.98,
@@ -112,6 +115,7 @@ class RewardConfig:
     speed_exp_scale: Optional[float] = None
     torque_scale: float = 1e-3
     torque_reduction: Optional[str] = None   # "sum" | "mean" over the actuated joints (preset)
+    contact_weight: Optional[float] = None   # multiplies the contact term (preset)
     contact_force_threshold_n: float = 10.0
     swing_clearance_m: float = 0.15
     double_support_gain: float = 2.0
@@ -272,6 +276,8 @@ class EnvConfig:
             v = getattr(w, name)
             if len(v) != 3 or any(x < 0 for x in v):
                 fail(f"reward.{name}", v, "3 weights >= 0 (hip, knee, ankle)")
+        if not w.contact_weight >= 0:
+            fail("reward.contact_weight", w.contact_weight, ">= 0")
         if w.torque_reduction not in TORQUE_REDUCTIONS:
             fail("reward.torque_reduction", w.torque_reduction, f"one of {TORQUE_REDUCTIONS}")
         if w.termination_reward_mode not in TERMINATION_REWARD_MODES:
@@ -303,7 +309,8 @@ MEMBER_DATA_FIELDS = (
     "reward.imitation_pos_exp_scale", "reward.imitation_vel_exp_scale", "reward.speed_weight",
     "reward.speed_exp_scale", "reward.torque_scale", "reward.alive_reward", "reward.alive_band_penalty",
     "reward.alive_band_m", "reward.terminate_pitch_rad", "reward.terminate_height_range_m",
-    "reward.termination_reward", "reward.contact_force_threshold_n", "reward.swing_clearance_m",
+    "reward.termination_reward", "reward.contact_weight", "reward.contact_force_threshold_n",
+    "reward.swing_clearance_m",
     "reward.double_support_gain", "reward.swing_clearance_gain", "reward.stance_count_gain",
 )
 

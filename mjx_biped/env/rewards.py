@@ -68,14 +68,14 @@ def gait_phase(force_n, threshold_n):
 
 def contact(force_n, count, clearance_m, cfg):
     """The contact term from foot normal forces ``[2]`` (N), active contact-point counts ``[2]`` and the
-    feet's heights above the terrain under them ``[2]`` (m)."""
+    feet's heights above the terrain under them ``[2]`` (m), times ``contact_weight``."""
     phase = gait_phase(force_n, cfg.contact_force_threshold_n)
     sig = jax.nn.sigmoid
     ds = sig(cfg.double_support_gain * ((count[0] + count[1]) - 4.0))
     swing = lambda s, stance: (0.5 * sig(-cfg.swing_clearance_gain * jnp.abs(clearance_m[s] - cfg.swing_clearance_m))
                                + 0.5 * sig(cfg.stance_count_gain * (count[stance] - 2.0)))
-    return jnp.select([phase == DOUBLE_SUPPORT, phase == RIGHT_SWING, phase == LEFT_SWING],
-                      [ds, swing(0, 1), swing(1, 0)], 0.0)
+    return cfg.contact_weight * jnp.select([phase == DOUBLE_SUPPORT, phase == RIGHT_SWING, phase == LEFT_SWING],
+                                           [ds, swing(0, 1), swing(1, 0)], 0.0)
 
 
 def speed(v_mps, v_cmd_mps, cfg):
