@@ -1,4 +1,4 @@
-"""Does the contact term's swing-clearance reward pay a policy for holding its swing ankle off the reference?
+"""Does the contact term pay a policy for holding its ankles off the reference, in swing or in double support?
 
     python scripts/swing_ankle_probe.py CHECKPOINT [--speed-mps 1.2] [--steps 400] [--warmup-steps 100]
 
@@ -9,7 +9,14 @@ kinematics the swing foot's clearance with its ankle set to the reference angle,
 with the policy's ankle minus with the reference ankle (what the deviation earns), and the ankle position
 imitation term's loss (what it costs); then the swing foot's height (centre of mass) above the stance foot's,
 the policy's and that of the same pose with all six leg joints at the reference angles (mean and 90th
-percentile over the swing steps): whether the policy lifts its swing foot less than the reference would. The terms are the environment's (``mjx_biped.env.rewards``), with the
+percentile over the swing steps): whether the policy lifts its swing foot less than the reference would.
+
+Double support (both feet with a sphere penetrating the ground, the env's "active" contact point): the contact
+term's double-support part, sigma(gain (c_R + c_L - 4)) times the contact weight, with the policy's ankles and with
+both ankles set to the reference angles - each foot kept resting on its lowest sphere at the policy's
+penetration depth, its other spheres active if they then penetrate - beside the ankle position term's gain from
+the same change, and how often the policy has all 8 spheres down. Kinematics only: what the counts would be, not
+what the dynamics would make of that pose. The terms are the environment's (``mjx_biped.env.rewards``), with the
 weights of the policy's training configuration.
 """
 
@@ -62,6 +69,17 @@ def main(argv=None):
     d = mujoco.MjData(m)
     feet = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n) for n in model_lib.FOOT_BODIES]
 
+    spheres = np.array([[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n) for n in foot]
+                        for foot in model_lib.FOOT_CONTACT_GEOMS])                    # [2 feet, 4]
+
+    def sphere_bottoms_m(qpos):
+        d.qpos[:] = qpos
+        mujoco.mj_kinematics(m, d)
+        return d.geom_xpos[spheres][..., 2] - model_lib.CONTACT_SPHERE_RADIUS_M      # [2, 4]
+
+    def double_support_part(n_active):
+        return rc.contact_weight / (1.0 + np.exp(-rc.double_support_gain * (n_active - 4.0)))
+
     def clearance_m(qpos):
         d.qpos[:] = qpos
         mujoco.mj_kinematics(m, d)
@@ -90,6 +108,20 @@ def main(argv=None):
             rows.append((-np.degrees(err[j - 1]), swing_part(c[foot]) - swing_part(clearance_m(at_ref)[foot]),
                          ankle_term(err[2], err[5]) - ankle_term(err_at_ref[2], err_at_ref[5]),
                          c[foot] - c[1 - foot], c_ref[foot] - c_ref[1 - foot]))
+    ds = []
+    for qpos, q_ref in zip(qpos_t[args.warmup_steps:], ref_t[args.warmup_steps:]):
+        z = sphere_bottoms_m(qpos)
+        if not (z < 0).any(axis=1).all():
+            continue
+        at_ref = qpos.copy()
+        for _, j in ANKLES:
+            at_ref[model_lib.QPOS_JOINTS.start + j] = q_ref[j - 1]
+        z_ref = sphere_bottoms_m(at_ref)
+        z_ref += (z.min(axis=1) - z_ref.min(axis=1))[:, None]       # each foot on its lowest sphere, same depth
+        err = q_ref - qpos[model_lib.QPOS_JOINTS][1:]
+        n, n_ref = int((z < 0).sum()), int((z_ref < 0).sum())
+        ds.append((n, n_ref, double_support_part(n), double_support_part(n_ref),
+                   ankle_term(0.0, 0.0) - ankle_term(err[2], err[5])))
     if not rows:
         raise SystemExit(f"no swing step found in {args.steps} steps: the policy did not walk")
     r = np.array(rows)
@@ -100,6 +132,14 @@ def main(argv=None):
     cm = lambda x: f"{100 * x.mean():.1f} cm (mean), {100 * np.percentile(x, 90):.1f} cm (90th percentile)"
     print(f"  swing foot above the stance foot, policy:        {cm(r[:, 3])}")
     print(f"  the same with the leg joints at the reference:   {cm(r[:, 4])}")
+    if ds:
+        q = np.array(ds)
+        print(f"{len(q)} double-support steps (both feet with an active sphere):")
+        print(f"  active spheres, policy / ankles at the reference: {q[:, 0].mean():.2f} / {q[:, 1].mean():.2f} "
+              f"(all 8 down: {np.mean(q[:, 0] == 8):.0%} / {np.mean(q[:, 1] == 8):.0%} of these steps)")
+        print(f"  double-support reward, policy / ankles at the reference: {q[:, 2].mean():.4f} / "
+              f"{q[:, 3].mean():.4f} per step: the ankles' deviation earns {q[:, 2].mean() - q[:, 3].mean():+.4f}")
+        print(f"  ankle position term lost to it:                          {-q[:, 4].mean():+.4f} per step")
 
 
 if __name__ == "__main__":
