@@ -121,8 +121,8 @@ def make_mlp(cfg: NetworkConfig, observation_size: int, action_size: int,
 
 class _RecurrentHead(nn.Module):
     """LSTM cell -> dense layers -> output. One time step; ``carry`` is (c, h) of shape [B, lstm_size].
-    ``cell`` (the recurrence) and ``head`` (the dense layers, any leading axes) apply the two parts alone, so a
-    sequence scans only the cell and runs the head once on all its steps."""
+    ``head`` (the dense layers, any leading axes) applies alone, so a sequence runs it once on all its steps
+    (the sequence computes the cell from its parameters, ``_gate_weights``)."""
     lstm_size: int
     hidden: Sequence[int]
     out_size: int
@@ -136,16 +136,13 @@ class _RecurrentHead(nn.Module):
             setattr(self, f"hidden_{i}", nn.Dense(w, kernel_init=self.kernel_init))
         self.out = nn.Dense(self.out_size, kernel_init=self.out_init)
 
-    def cell(self, carry, x):
-        return self.lstm(carry, x)
-
     def head(self, h):
         for i in range(len(self.hidden)):
             h = self.activation(getattr(self, f"hidden_{i}")(h))
         return self.out(h)
 
     def __call__(self, carry, x):
-        carry, h = self.cell(carry, x)
+        carry, h = self.lstm(carry, x)
         return carry, self.head(h)
 
 
