@@ -58,7 +58,7 @@ FIELD_FLAGS = (
     ("--action-distribution", "network", "action_distribution", str, "clipped_normal (default, SB3's) or "
      "tanh_normal (brax's)", False),
     ("--sequence-unroll", "network", "sequence_unroll", int, "LSTM configurations: time steps written out per scan "
-     "iteration of the training pass (speed only; default 1)", True),
+     "iteration of the training pass (speed only; default 1)", False),
 )
 # Flags that choose the run rather than one field; none may change on --resume.
 RUN_FLAGS = ("--config", "--preset", "--env", "--seeds", "--env-override", "--run-dir")

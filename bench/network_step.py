@@ -9,9 +9,11 @@ For each configuration, with the shapes the trainer uses (``--num-envs`` environ
 ``--minibatch-size`` samples; a recurrent minibatch is ``minibatch / unroll_length`` whole segments of
 ``unroll_length`` steps, scanned in time):
   act       : one jitted ``nets.step`` + sampling on all environments (the policy's part of a rollout step);
-  sgd step  : one minibatch step as the trainer runs it - the PPO loss's value and gradient through
-              ``nets.sequence`` and an Adam update - timed as a jitted ``lax.scan`` of ``--steps`` such steps,
-              divided by their number (per-step launch costs included, as in training);
+  sgd step  : one minibatch step as the trainer runs it on one device - the PPO loss's value and gradient
+              through ``nets.sequence``, the trainer's optimizer (gradient clipping, Adam) and the KL stop's
+              select over parameters and optimizer state - timed as a jitted ``lax.scan`` of ``--steps`` such
+              steps on one minibatch passed in as an argument, divided by their number (per-step launch costs
+              included, as in training; the trainer also gathers each minibatch from the shuffled batch);
   per update: ``unroll_length * act + epochs * samples/minibatch * sgd step``, the network time of one update
               with every epoch run (the KL stop shortens it in training).
 Random observations and parameters: the timings do not depend on the values. No environment is stepped
@@ -49,7 +51,7 @@ def time_config(name: str, *, preset: str, obs_size: int, action_size: int, num_
     import optax
     from brax.training.acme import running_statistics, specs
 
-    from mjx_biped.ppo import configs, losses, networks
+    from mjx_biped.ppo import configs, losses, networks, trainer
 
     over = {k: v for k, v in dict(num_envs=num_envs, unroll_length=unroll_length,
                                   minibatch_size=minibatch_size).items() if v is not None}
@@ -59,7 +61,7 @@ def time_config(name: str, *, preset: str, obs_size: int, action_size: int, num_
     nets = networks.make_actor_critic(cfg.network, obs_size, action_size)
     params = nets.init(jax.random.PRNGKey(0))
     norm = running_statistics.init_state(specs.Array((obs_size,), jnp.dtype("float32")))
-    opt = optax.adam(3e-4)
+    opt = trainer.make_optimizer(p)           # the trainer's: gradient clipping, Adam, injected learning rate
     opt_state = opt.init(params)
     key = jax.random.PRNGKey(1)
 
@@ -84,17 +86,20 @@ def time_config(name: str, *, preset: str, obs_size: int, action_size: int, num_
     carry0 = nets.initial_carry(shape[1]) if nets.recurrent else ()
 
     @jax.jit
-    def sgd_steps(params, opt_state):
-        def body(c, k):
+    def sgd_steps(params, opt_state, batch, carry0, norm):
+        def body(c, k):     # as trainer._sgd_step on one device: loss, gradient, update kept by a select
             prm, st = c
-            grads, _ = jax.grad(losses.ppo_loss, has_aux=True)(
-                prm, norm, batch, carry0, k, nets=nets, clip_epsilon=0.2, entropy_coef=1e-3, vf_coef=0.5)
-            upd, st = opt.update(grads, st, prm)
-            return (optax.apply_updates(prm, upd), st), None
+            (_, m), grads = jax.value_and_grad(losses.ppo_loss, has_aux=True)(
+                prm, norm, batch, carry0, k, nets=nets, clip_epsilon=p.clip_epsilon, entropy_coef=1e-3,
+                vf_coef=p.vf_coef, normalize_advantage=p.normalize_advantage)
+            stop = m["approx_kl"] > 1e9             # never true, computed as the trainer's KL stop is
+            upd, new_st = opt.update(grads, st, prm)
+            keep = lambda new, old: jnp.where(stop, old, new)
+            return (jax.tree.map(keep, optax.apply_updates(prm, upd), prm), jax.tree.map(keep, new_st, st)), None
         (prm, st), _ = jax.lax.scan(body, (params, opt_state), jax.random.split(key, steps))
         return prm
 
-    sgd_compile_s, sgd_s = _timed(sgd_steps, params, opt_state, repeats=repeats)
+    sgd_compile_s, sgd_s = _timed(sgd_steps, params, opt_state, batch, carry0, norm, repeats=repeats)
     sgd_step_s = sgd_s / steps
     n_sgd = p.num_epochs * p.samples_per_update // p.minibatch_size
     return dict(config=name, network=cfg.network.kind, lstm_size=cfg.network.lstm_size,

@@ -122,7 +122,8 @@ def main(argv=None):
     p = cfg.ppo
     print(f"{cfg.name} on {cfg.env} {cfg.env_overrides}: {p.num_envs} envs x {p.unroll_length} steps = "
           f"{p.samples_per_update} samples/update, minibatch {p.minibatch_size}, {p.num_epochs} epochs, "
-          f"{p.num_updates} updates")
+          f"{p.num_updates} updates"
+          + (f", sequence_unroll {cfg.network.sequence_unroll}" if cfg.network.recurrent else ""))
 
     t0 = time.perf_counter()
     imports_s = t0 - t_import
@@ -152,7 +153,7 @@ def main(argv=None):
                epochs=p.num_epochs, total_steps=steps, train_wall_s=train_wall,
                train_first_update_s=first_update_wall, train_steps_per_s=rate_train, build_s=build_s,
                imports_s=imports_s, process_to_train_end_s=process_s, preset=args.preset,
-               env_overrides=cfg.env_overrides,
+               env_overrides=cfg.env_overrides, sequence_unroll=cfg.network.sequence_unroll,
                env_steps_per_s=env_r["steps_per_s"], env_compile_s=env_r["compile_s"],
                ratio=rate_train / env_r["steps_per_s"])
     if args.population > 1:

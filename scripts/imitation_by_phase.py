@@ -2,10 +2,11 @@
 
     python scripts/imitation_by_phase.py OUT/POLICY/joints.npz [...] [--joint ankle] [--speed-mps 1.2]
 
-Reads the joints demo's ``joints.npz`` (``python eval.py --checkpoint CKPT --demos joints``: phase-binned mean
-joint angles of the policy and the generator's reference, per speed; each leg's phase 0 at its heel strike) and
-prints per file: the joint's RMSE against the reference for the right and left leg, the share of the right leg's
-squared error in each window of ``WINDOWS`` (terminal swing and heel strike, stance, push-off, swing), its range,
+Reads the joints demo's ``joints.npz`` (``python eval.py --checkpoint CKPT --demos joints``: mean joint angles of
+the policy and the generator's reference per speed, binned by the reference phase: 0 = right foot strike, the
+left foot strikes at 0.5) and prints per file: the joint's RMSE against the reference for the right and left leg,
+the share of the right leg's squared error in each window of ``WINDOWS`` (terminal swing and heel strike, stance,
+push-off, swing; a bin centred on a boundary belongs to the later window), its range,
 and the right foot's angle in the lab frame (torso pitch + hip + knee + ankle; 0 = sole level) of the policy and
 of the reference (torso upright) at a few phases - whether the stance foot is flat. A diagnostic,
 not a test.
@@ -27,6 +28,10 @@ FOOT_PHASES = (0.07, 0.19, 0.31, 0.43, 0.49, 0.55)
 
 def by_phase(path: str, joint: str, speed_mps: float) -> dict:
     d = np.load(path)
+    missing = {"speed_mps", "q_mean_rad", "q_ref_rad", "phase"} - set(d.files)
+    if missing:
+        raise SystemExit(f"{path}: not a joints demo file of this version (lacks {sorted(missing)}; has "
+                         f"{sorted(d.files)}): re-run `python eval.py --checkpoint CKPT --demos joints`")
     speeds = np.asarray(d["speed_mps"])
     i = int(np.argmin(np.abs(speeds - speed_mps)))
     if abs(speeds[i] - speed_mps) > 1e-6:
@@ -40,7 +45,7 @@ def by_phase(path: str, joint: str, speed_mps: float) -> dict:
     for label, spans in WINDOWS:
         m = np.zeros(phase.shape, bool)
         for lo, hi in spans:
-            m |= (phase >= lo) & (phase < hi)
+            m |= (phase >= lo - 1e-6) & (phase < hi - 1e-6)
         shares[label] = float(np.sum(err_r[m] ** 2) / np.sum(err_r ** 2))
     foot = lambda k: int(np.argmin(np.abs(phase - k)))
     return dict(rmse_r=float(np.sqrt(np.mean(err_r ** 2))), rmse_l=float(np.sqrt(np.mean(err_l ** 2))),

@@ -16,8 +16,10 @@ term's double-support part, sigma(gain (c_R + c_L - 4)) times the contact weight
 both ankles set to the reference angles - each foot kept resting on its lowest sphere at the policy's
 penetration depth, its other spheres active if they then penetrate - beside the ankle position term's gain from
 the same change, and how often the policy has all 8 spheres down. Kinematics only: what the counts would be, not
-what the dynamics would make of that pose. The terms are the environment's (``mjx_biped.env.rewards``), with the
-weights of the policy's training configuration.
+what the dynamics would make of that pose; double support is told by penetration, not by the env's 10 N force
+threshold, and the ground is the flat floor at z = 0 (the roll-out's terrain). The terms are the environment's (``mjx_biped.env.rewards``), with the
+weights of the policy's training configuration, without the imitation-decay factors (1 -+ alpha p) of the decay
+ablations.
 """
 
 from __future__ import annotations

@@ -53,7 +53,8 @@ def small_cfg(name="config1", net_extra=None, **ppo):
     (dict(ppo_overrides=dict(learning_rate=Schedule(3e-4, None, "linear"))), "needs an end"),
     (dict(ppo_overrides=dict(learning_rate=Schedule(3e-4, 1e-4, "cosine"))), "unknown schedule kind"),
     (dict(network_overrides=dict(action_distribution="beta")), "unknown action distribution"),
-    (dict(name="config2", network_overrides=dict(sequence_unroll=0)), "sequence_unroll must be >= 1, got 0"),
+    (dict(name="config2", network_overrides=dict(sequence_unroll=0)), "sequence_unroll must be an integer >= 1, got 0"),
+    (dict(name="config2", network_overrides=dict(sequence_unroll=2.5)), "sequence_unroll must be an integer"),
 ])
 def test_bad_configs_fail_with_clear_message(kwargs, match):
     kwargs = dict(kwargs)

@@ -301,8 +301,8 @@ def validate(cfg: TrainConfig, num_devices: int = 1) -> None:
         raise ConfigError(f"unknown kernel_init {n.kernel_init!r}; known: {', '.join(NetworkConfig.INITS)}")
     if any(int(h) < 1 for h in n.policy_hidden + n.value_hidden):
         raise ConfigError(f"hidden layer sizes must be >= 1: {n.policy_hidden}, {n.value_hidden}")
-    if n.sequence_unroll < 1:
-        raise ConfigError(f"network.sequence_unroll must be >= 1, got {n.sequence_unroll}")
+    if not isinstance(n.sequence_unroll, int) or isinstance(n.sequence_unroll, bool) or n.sequence_unroll < 1:
+        raise ConfigError(f"network.sequence_unroll must be an integer >= 1, got {n.sequence_unroll!r}")
     if n.kind == "lstm" and n.lstm_size < 1:
         raise ConfigError("an lstm network needs lstm_size >= 1")
     if n.kind == "mlp" and n.lstm_size:
