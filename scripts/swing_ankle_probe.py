@@ -17,9 +17,9 @@ both ankles set to the reference angles - each foot kept resting on its lowest s
 penetration depth, its other spheres active if they then penetrate - beside the ankle position term's gain from
 the same change, and how often the policy has all 8 spheres down. Kinematics only: what the counts would be, not
 what the dynamics would make of that pose; double support is told by penetration, not by the env's 10 N force
-threshold, and the ground is the flat floor at z = 0 (the roll-out's terrain). The terms are the environment's (``mjx_biped.env.rewards``), with the
-weights of the policy's training configuration, without the imitation-decay factors (1 -+ alpha p) of the decay
-ablations.
+threshold, and the ground is the flat floor at z = 0 (the roll-out's terrain). The terms are the environment's
+(``mjx_biped.env.rewards``), with the weights of the policy's training configuration, without the
+imitation-decay factors (1 -+ alpha p) of the decay ablations.
 """
 
 from __future__ import annotations
@@ -74,18 +74,19 @@ def main(argv=None):
     spheres = np.array([[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n) for n in foot]
                         for foot in model_lib.FOOT_CONTACT_GEOMS])                    # [2 feet, 4]
 
-    def sphere_bottoms_m(qpos):
+    def pose(qpos):
         d.qpos[:] = qpos
         mujoco.mj_kinematics(m, d)
-        return d.geom_xpos[spheres][..., 2] - model_lib.CONTACT_SPHERE_RADIUS_M      # [2, 4]
+        return d
+
+    def sphere_bottoms_m(qpos):
+        return pose(qpos).geom_xpos[spheres][..., 2] - model_lib.CONTACT_SPHERE_RADIUS_M  # [2, 4]
 
     def double_support_part(n_active):
         return rc.contact_weight / (1.0 + np.exp(-rc.double_support_gain * (n_active - 4.0)))
 
     def clearance_m(qpos):
-        d.qpos[:] = qpos
-        mujoco.mj_kinematics(m, d)
-        return np.array([d.xipos[f][2] for f in feet])
+        return np.array([pose(qpos).xipos[f][2] for f in feet])
 
     def swing_part(c):
         return 0.5 / (1.0 + np.exp(rc.swing_clearance_gain * abs(c - rc.swing_clearance_m)))

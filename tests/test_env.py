@@ -475,7 +475,7 @@ def test_noisy_planes_at_zero_amplitude_are_the_flat_floor_and_its_ramps(plane, 
     round-off from the posed planes differs): what lets the evaluation run flat, ramp and noisy trials in one
     batch. (Both stepped by the module's compiled steps, N environments each.) Over 20 control steps: later, a
     contact that begins within round-off of zero distance can start a step apart in the two, and the trajectories
-    part by millimetres (seen at step 27 of 30 on an AMD EPYC host, differences until then <= 1.6e-4)."""
+    part by millimetres (docs/performance.md, test suite log)."""
     flat, flat_reset, flat_step = plane
     noisy, noisy_reset, noisy_step = noisy_envs("planes")
     n, steps = N, 20
