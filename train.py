@@ -14,7 +14,9 @@ metrics.csv, TensorBoard events under tb/, and orbax checkpoints under checkpoin
 SIGTERM checkpoints the last finished update and exits (status 130); an update whose loss or parameters are
 non-finite is not applied and stops the run with a named error (status 1; the last checkpoint is kept).
 ``--config config1 decay025 norsi --seeds 0 1 2`` trains every (configuration, seed) as a population
-(``mjx_biped.ppo.population``): members that differ only in seed and environment numbers (reward weights, decay
+(``mjx_biped.ppo.population``); a configuration may be a variant with environment overrides of its own,
+``config1+reward.contact_weight=0.6`` (``configs.split_variant``), so a sweep of a reward weight over seeds is one
+population. Members that differ only in seed and environment numbers (reward weights, decay
 alpha, RSI, the imitation-reward and reference switches) are one program; other differences (network, torso
 actuation) make separate programs, run one after the other. Member <name> / seed k writes a single run's
 directory ``RUN_DIR/<name>/seed<k>`` (exportable alone), ``RUN_DIR/population.json`` lists them, and
@@ -75,7 +77,9 @@ def parse_args(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--config", default=None, nargs="+",
-                    help=f"one or more of: {', '.join(CONFIGS)} (default config1; several: a population)")
+                    help=f"one or more of: {', '.join(CONFIGS)} (default config1; several: a population), "
+                         f"or a variant NAME+PATH=VALUE[+PATH=VALUE] with environment overrides of its own, e.g. "
+                         f"config1+reward.contact_weight=0.6 (its run directory is named by the whole string)")
     ap.add_argument("--preset", default=None, help=f"auto (default), {', '.join(SIZE_PRESETS)}")
     ap.add_argument("--env", default=None, help=f"biped (default), toy (a small test environment) or a "
                                                 f"registered name: {', '.join(registry.names())}")
@@ -206,7 +210,7 @@ def main(argv=None) -> int:
         p = cfg.ppo
         for name in dict.fromkeys(c.name for c in group):
             c = next(c for c in group if c.name == name)
-            print(f"{name} ({configs.CONFIGS[name][2]}), preset {preset}, env {c.env} {c.env_overrides}")
+            print(f"{name} ({configs.describe(name)}), preset {preset}, env {c.env} {c.env_overrides}")
         print(f"{p.num_envs} envs x {p.unroll_length} steps = {p.samples_per_update} samples/update, "
               f"{p.num_updates} updates for {p.total_env_steps:,} steps; minibatch {p.minibatch_size} "
               f"({p.samples_per_update // p.minibatch_size} per epoch x {p.num_epochs} epochs); "

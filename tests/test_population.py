@@ -125,6 +125,34 @@ def test_other_differences_are_separate_programs():
         "reward.imitation_decay_alpha", "reset.rsi")
 
 
+def test_a_variant_is_its_configuration_with_its_own_overrides_and_shares_its_program():
+    cw = make_config("config1+reward.contact_weight=0.6", env_overrides={"reward.torque_scale": 0.3})
+    assert cw.name == "config1+reward.contact_weight=0.6"
+    assert cw.env_overrides == {"reward.torque_scale": 0.3, "reward.contact_weight": 0.6}
+    assert cw.network == make_config("config1").network
+    # the variant's own override wins over --env-override; several overrides; a "+" inside a value stays there
+    assert make_config("decay05+reward.contact_weight=0.6+reward.speed_weight=1e+0",
+                       env_overrides={"reward.contact_weight": 1.0}).env_overrides == {
+        "reward.imitation_decay_alpha": 0.5, "reward.contact_weight": 0.6, "reward.speed_weight": 1.0}
+    seeds = [dataclasses.replace(c, seed=s) for c in (make_config("config1"), make_config(cw.name)) for s in (0, 1)]
+    assert len(population.groups(seeds)) == 1
+    assert population.varying_fields(seeds) == ("reward.contact_weight",)
+    np.testing.assert_allclose(population.member_values(seeds, ("reward.contact_weight",))["reward.contact_weight"],
+                               [1.0, 1.0, 0.6, 0.6])
+    assert str(population.member_dir("R", seeds[2])) == "R/config1+reward.contact_weight=0.6/seed0"
+    # a variant that changes a shape is a program of its own
+    assert len(population.groups([make_config("config1"), make_config("config1+torso_actuation=none")])) == 2
+    assert "Configuration 1" in configs.describe(cw.name) and "reward.contact_weight=0.6" in configs.describe(cw.name)
+    for bad, match in (("config9+reward.contact_weight=0.6", "unknown configuration 'config9' in"),
+                       ("config1+contact_weight", "not PATH=VALUE"),
+                       ("config1+reward.x=1+reward.x=2", "twice"),
+                       ("config1+terrain.file=a/b", "no '/'")):
+        with pytest.raises(configs.ConfigError, match=match):
+            make_config(bad)
+    with pytest.raises(configs.ConfigError, match="no_such"):
+        configs.validate(make_config("config1+reward.no_such=1"))
+
+
 def test_a_member_with_non_finite_values_stops_alone(pop):
     cfg, tr = pop
     ts = trainer.initial_state(tr, seeds=SEEDS)
@@ -185,6 +213,13 @@ def test_cli_trains_and_resumes_a_population(tmp_path, capsys):
         "config1/seed1", "norsi/seed1", "config2/seed1"]
     for name in ("config1", "norsi", "config2"):
         assert (tmp_path / "mix" / name / "seed1" / "checkpoints" / "1").is_dir()
+    # a variant of a configuration: its member directory is named by the whole string, its override recorded
+    variant = "config1+imitation_decay_alpha=0.5"
+    assert train_cli.main([*common, "--config", "config1", variant, "--seeds", "1", "--run-dir",
+                           str(tmp_path / "var"), "--max-updates", "1"]) == 0
+    assert f"2 members ['config1/seed1', '{variant}/seed1']" in capsys.readouterr().out
+    assert json.loads((tmp_path / "var" / variant / "seed1" / "config.json").read_text())["env_overrides"] == {
+        "imitation_decay_alpha": 0.5}
     # a population of one seed is that seed's single run
     assert train_cli.main([*common, "--seeds", "9", "--run-dir", str(tmp_path / "one"), "--max-updates", "1"]) == 0
     assert json.loads((tmp_path / "one" / "config.json").read_text())["seed"] == 9

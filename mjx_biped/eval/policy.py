@@ -27,7 +27,7 @@ from mjx_biped import model as model_lib
 from mjx_biped.env import observation as obs_lib
 from mjx_biped.ppo import networks as net_lib
 from mjx_biped.ppo import policy as policy_lib
-from mjx_biped.ppo.configs import CONFIGS, TrainConfig
+from mjx_biped.ppo.configs import ConfigError, TrainConfig, describe
 
 CHECKPOINTS_DIR = ASSETS_DIR / "checkpoints"
 
@@ -123,7 +123,10 @@ def load(path, label: str | None = None) -> Policy:
         jnp.shape(a) == jnp.shape(b) for a, b in zip(jax.tree.leaves(template), jax.tree.leaves(lp.params)))
     if not same:
         raise ValueError(f"{str(path)!r}: the stored parameters do not fit network {cfg.network}")
-    desc = CONFIGS.get(cfg.name, (None, None, cfg.name))[2]
+    try:
+        desc = describe(cfg.name)
+    except ConfigError:   # a name this version does not know: shown as it is
+        desc = cfg.name
     return Policy(lp.nets, lp.params, lp.normalizer, cfg,
                   label=label or f"{path.name} ({cfg.name}, step {lp.step})", group=_group(cfg),
                   source=f"{path.resolve()} (step {lp.step}; {desc})", step=lp.step)

@@ -221,15 +221,56 @@ def parse_env_override(item: str) -> tuple[str, Any]:
         return k.strip(), v
 
 
+# A variant name: a configuration of CONFIGS with environment overrides of its own, "NAME+PATH=VALUE[+PATH=VALUE]"
+# (e.g. "config1+reward.contact_weight=0.6"); the whole string is the run's name (a population member's directory).
+VARIANT_SEP = "+"
+
+
+def split_variant(name: str) -> tuple[str, dict[str, Any]]:
+    """``"config1+reward.contact_weight=0.6"`` -> ``("config1", {"reward.contact_weight": 0.6})``; a plain
+    configuration name -> ``(name, {})``. A ``+`` inside a value (``1e+3``) stays in the value: a new override
+    starts only at a ``+`` followed by ``PATH=``. Values are parsed as ``--env-override`` values are."""
+    if "/" in name or any(ch.isspace() for ch in name):
+        raise ConfigError(f"configuration name {name!r}: no '/' or spaces (it names the run's directory)")
+    base, *parts = name.split(VARIANT_SEP)
+    items: list[str] = []
+    for part in parts:
+        if items and "=" not in part:
+            items[-1] += VARIANT_SEP + part
+        else:
+            items.append(part)
+    over: dict[str, Any] = {}
+    for item in items:
+        if "=" not in item or not item.split("=", 1)[0]:
+            raise ConfigError(f"configuration {name!r}: {item!r} is not PATH=VALUE (expected NAME+PATH=VALUE, "
+                              f"e.g. config1+reward.contact_weight=0.6)")
+        k, v = parse_env_override(item)
+        if k in over:
+            raise ConfigError(f"configuration {name!r} sets {k!r} twice")
+        over[k] = v
+    return base, over
+
+
+def describe(name: str) -> str:
+    """A configuration's (or variant's) one-line description."""
+    base, over = split_variant(name)
+    desc = CONFIGS[base][2] if base in CONFIGS else base
+    return desc + "".join(f"; {k}={v!r}" for k, v in over.items())
+
+
 def make_config(name: str = "config1", preset: str | None = None, env: str = "biped",
                 env_overrides: dict | None = None, ppo_overrides: dict | None = None,
                 network_overrides: dict | None = None, **run_overrides) -> TrainConfig:
-    """Build a TrainConfig from a configuration/ablation name, a size preset and explicit overrides."""
-    if name not in CONFIGS:
-        raise ConfigError(f"unknown configuration {name!r}; known: {', '.join(CONFIGS)}")
+    """Build a TrainConfig from a configuration/ablation name (or a variant name, ``split_variant``), a size
+    preset and explicit overrides. Environment overrides apply in the order: the configuration's own, then
+    ``env_overrides``, then the variant's."""
+    base, variant_over = split_variant(name)
+    if base not in CONFIGS:
+        raise ConfigError(f"unknown configuration {base!r}" + (f" in {name!r}" if variant_over else "")
+                          + f"; known: {', '.join(CONFIGS)} (a variant: NAME+PATH=VALUE)")
     if preset is not None and preset not in SIZE_PRESETS:
         raise ConfigError(f"unknown preset {preset!r}; known: {', '.join(SIZE_PRESETS)}")
-    network, env_over, _ = CONFIGS[name]
+    network, env_over, _ = CONFIGS[base]
     ppo_kw = dict(SIZE_PRESETS.get(preset, {}))
     ppo_kw.update(ppo_overrides or {})
     bad = set(ppo_kw) - {f.name for f in dataclasses.fields(PPOConfig)}
@@ -246,6 +287,7 @@ def make_config(name: str = "config1", preset: str | None = None, env: str = "bi
         raise ConfigError(f"unknown run option(s) {sorted(bad)}")
     eo = dict(env_over)
     eo.update(env_overrides or {})
+    eo.update(variant_over)
     cfg = TrainConfig(name=name, env=env, env_overrides=eo,
                       network=dataclasses.replace(network, **net_kw),
                       ppo=PPOConfig(**ppo_kw), **run_kw)
