@@ -328,6 +328,10 @@ def test_lstm_truncated_backprop_equals_an_explicit_loop_of_steps(sequence_unrol
     zero = jax.tree.map(jnp.zeros_like, carry0)
     assert abs(float(objective(nets.sequence(norm, params, zero, obs, reset))) - float(fs)) > 1e-4
     assert abs(float(objective(nets.sequence(norm, params, carry0, obs, jnp.zeros_like(reset)))) - float(fs)) > 1e-4
+    # the setting reaches the scan over time (the values above are equal either way)
+    jaxpr = jax.make_jaxpr(lambda p: nets.sequence(norm, p, carry0, obs, reset))(params)
+    unrolls = [e.params["unroll"] for e in jaxpr.jaxpr.eqns if e.primitive.name == "scan"]
+    assert unrolls == [sequence_unroll], unrolls
 
 
 # --------------------------------------------------------------------------------- learning and resume
