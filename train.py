@@ -135,6 +135,8 @@ def main(argv=None) -> int:
     if args.list:
         for name, (_, over, desc) in configs.CONFIGS.items():
             print(f"{name:14s} {desc}  env overrides: {over}")
+        print(f"{'NAME+PATH=VALUE':14s} a variant: configuration NAME with environment overrides of its own, e.g. "
+              f"config1+reward.contact_weight=0.6")
         for name, kw in configs.SIZE_PRESETS.items():
             print(f"--preset {name:10s} {kw}")
         return 0
