@@ -5,6 +5,7 @@
     python bench/train_throughput.py --env toy --preset cpu-smoke --num-envs 256        # CPU, quick
     python bench/train_throughput.py --env-override solver.cholesky=unrolled --env-override solver.linesearch=while
     python bench/train_throughput.py --config config2 --num-envs 4096 --unroll-length 2 --sequence-unroll 2
+    python bench/train_throughput.py --config config1 config2 config3 --num-envs 4096 --unroll-length 2  # side by side
     python bench/train_throughput.py --population 6                    # + 6 seeds as one program, side by side
     python bench/train_throughput.py --population 6 --population-configs config1 decay025 decay05 norsi ppo_baseline
 
@@ -17,6 +18,9 @@ Prints, for the device it runs on:
               networks, Python), time to the end of the first update (compilation) and the updates after it,
               and steps/s over the updates after the first; "process" adds the Python start before main();
   and training steps/s as a fraction of env-only steps/s;
+  several ``--config`` names: each trained in turn at the same sizes and printed side by side, with its training
+              steps/s as a fraction of the first configuration's (the env-only rate is the first's: the
+              configurations share the environment);
   population (``--population N``): the same training for seeds 0..N-1 as one program (``train.py --seeds``),
               or N members cycling over ``--population-configs`` (configurations that differ in environment
               numbers only, one program; seeds 0, 1, ... per configuration), its wall time including build and compilation beside the single run's, the work per wall
@@ -78,9 +82,34 @@ def env_only_rate(trainer_obj, num_envs: int, unroll_length: int, seconds: float
     return dict(compile_s=compile_s, steps_per_s=n * num_envs * unroll_length / dt, steps=n * num_envs * unroll_length)
 
 
+def train_once(cfg, imports_s: float) -> dict:
+    """Build and train one configuration with no files written; its timings (the trainer kept for env-only)."""
+    from mjx_biped.ppo import trainer
+    p = cfg.ppo
+    print(f"{cfg.name} on {cfg.env} {cfg.env_overrides}: {p.num_envs} envs x {p.unroll_length} steps = "
+          f"{p.samples_per_update} samples/update, minibatch {p.minibatch_size}, {p.num_epochs} epochs, "
+          f"{p.num_updates} updates"
+          + (f", sequence_unroll {cfg.network.sequence_unroll}" if cfg.network.recurrent else ""), flush=True)
+    t0 = time.perf_counter()
+    tr = trainer.build(cfg)
+    build_s = time.perf_counter() - t0
+    _, _, hist = trainer.train(cfg, None, progress_line=False, trainer=tr)
+    train_wall = time.perf_counter() - t0
+    print(f"{cfg.name}: {hist[-1]['steps_per_s']:,.0f} steps/s after the first update, {train_wall:.1f} s wall "
+          f"with build and compilation", flush=True)     # printed now: a later configuration may be cut off
+    return dict(trainer=tr, config=cfg.name, env=cfg.env, num_envs=p.num_envs, unroll_length=p.unroll_length,
+                minibatch_size=p.minibatch_size, epochs=p.num_epochs, num_updates=len(hist),
+                total_steps=p.num_updates * p.samples_per_update, train_wall_s=train_wall,
+                train_first_update_s=hist[0]["wall_s"] + build_s,    # train()'s clock starts after build here
+                train_steps_per_s=hist[-1]["steps_per_s"], build_s=build_s, imports_s=imports_s,
+                process_to_train_end_s=time.perf_counter() - T_PROCESS0, env_overrides=cfg.env_overrides,
+                sequence_unroll=cfg.network.sequence_unroll, final_episode_reward=hist[-1]["episode/reward"])
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--config", default="config1")
+    ap.add_argument("--config", nargs="+", default=["config1"],
+                    help="one or more configurations, trained in turn and printed side by side")
     ap.add_argument("--env", default="biped")
     ap.add_argument("--preset", default="gpu-paper", help="train.py's size preset the run starts from")
     ap.add_argument("--num-envs", type=int)
@@ -102,7 +131,8 @@ def main(argv=None):
     t_import = time.perf_counter()
     import jax
 
-    from mjx_biped.ppo import configs, trainer
+    from mjx_biped.ppo import configs
+    imports_s = time.perf_counter() - t_import
 
     over = {k: v for k, v in dict(num_envs=args.num_envs, unroll_length=args.unroll_length,
                                   minibatch_size=args.minibatch_size, num_epochs=args.epochs,
@@ -115,52 +145,46 @@ def main(argv=None):
             name, preset=args.preset, env=args.env, checkpoint_every_updates=0, log_every_updates=10**9,
             ppo_overrides=over, env_overrides=env_over, network_overrides=net_over), jax.default_backend(),
             len(jax.devices()), log=log)
-    cfg = bench_config(args.config)
-    configs.validate(cfg, len(jax.devices()))
+    cfgs = [bench_config(n) for n in args.config]
+    for c in cfgs:
+        configs.validate(c, len(jax.devices()))
     dev = jax.devices()[0]
     print(f"device: {dev.device_kind} x {len(jax.devices())} ({jax.default_backend()}), jax {jax.__version__}")
-    p = cfg.ppo
-    print(f"{cfg.name} on {cfg.env} {cfg.env_overrides}: {p.num_envs} envs x {p.unroll_length} steps = "
-          f"{p.samples_per_update} samples/update, minibatch {p.minibatch_size}, {p.num_epochs} epochs, "
-          f"{p.num_updates} updates"
-          + (f", sequence_unroll {cfg.network.sequence_unroll}" if cfg.network.recurrent else ""))
-
-    t0 = time.perf_counter()
-    imports_s = t0 - t_import
-    tr = trainer.build(cfg)
-    build_s = time.perf_counter() - t0
-    _, _, hist = trainer.train(cfg, None, progress_line=False, trainer=tr)
-    train_wall = time.perf_counter() - t0
-    first_update_wall = hist[0]["wall_s"] + build_s     # train()'s clock starts after build here
-    process_s = time.perf_counter() - T_PROCESS0
-    rate_train = hist[-1]["steps_per_s"]
-    steps = p.num_updates * p.samples_per_update
-
-    env_r = env_only_rate(tr, p.num_envs, p.unroll_length, args.env_seconds)
-
+    runs = [train_once(c, imports_s=imports_s if i == 0 else 0.0) for i, c in enumerate(cfgs)]
+    cfg, p = cfgs[0], cfgs[0].ppo
+    env_r = env_only_rate(runs[0].pop("trainer"), p.num_envs, p.unroll_length, args.env_seconds)
+    for r in runs[1:]:
+        del r["trainer"]
     print()
-    print(f"{'':28s}{'env only':>16s}{'training':>16s}")
-    print(f"{'steps/s (after compile)':28s}{env_r['steps_per_s']:16,.0f}{rate_train:16,.0f}")
-    print(f"{'compile / first update s':28s}{env_r['compile_s']:16.1f}{first_update_wall:16.1f}")
-    print(f"{'training / env-only':28s}{'':16s}{rate_train / env_r['steps_per_s']:16.1%}")
-    print(f"training: {steps:,} steps in {train_wall:.1f} s wall including build and compilation "
-          f"(final episode reward {hist[-1]['episode/reward']:.1f})")
-    print(f"  = build {build_s:.1f} s + to the end of update 1 {first_update_wall - build_s:.1f} s + "
-          f"{len(hist) - 1} more updates {train_wall - first_update_wall:.1f} s; imports before it {imports_s:.1f} s; "
-          f"process so far {process_s:.1f} s")
-    res = dict(device=dev.device_kind, num_devices=len(jax.devices()), config=cfg.name, env=cfg.env,
-               num_envs=p.num_envs, unroll_length=p.unroll_length, minibatch_size=p.minibatch_size,
-               epochs=p.num_epochs, total_steps=steps, train_wall_s=train_wall,
-               train_first_update_s=first_update_wall, train_steps_per_s=rate_train, build_s=build_s,
-               imports_s=imports_s, process_to_train_end_s=process_s, preset=args.preset,
-               env_overrides=cfg.env_overrides, sequence_unroll=cfg.network.sequence_unroll,
-               env_steps_per_s=env_r["steps_per_s"], env_compile_s=env_r["compile_s"],
-               ratio=rate_train / env_r["steps_per_s"])
+    print(f"{'':28s}{'env only':>16s}" + "".join(f"{c.name:>16s}" for c in cfgs))
+    print(f"{'steps/s (after compile)':28s}{env_r['steps_per_s']:16,.0f}"
+          + "".join(f"{r['train_steps_per_s']:16,.0f}" for r in runs))
+    print(f"{'compile / first update s':28s}{env_r['compile_s']:16.1f}"
+          + "".join(f"{r['train_first_update_s']:16.1f}" for r in runs))
+    print(f"{'training wall s':28s}{'':16s}" + "".join(f"{r['train_wall_s']:16.1f}" for r in runs))
+    print(f"{'training / env-only':28s}{'':16s}"
+          + "".join(f"{r['train_steps_per_s'] / env_r['steps_per_s']:16.1%}" for r in runs))
+    if len(runs) > 1:
+        print(f"{'training / ' + cfg.name:28s}{'':16s}"
+              + "".join(f"{r['train_steps_per_s'] / runs[0]['train_steps_per_s']:16.1%}" for r in runs))
+    for c, r in zip(cfgs, runs):
+        r.update(env_steps_per_s=env_r["steps_per_s"], env_compile_s=env_r["compile_s"],
+                 ratio=r["train_steps_per_s"] / env_r["steps_per_s"],
+                 ratio_to_first_config=r["train_steps_per_s"] / runs[0]["train_steps_per_s"])
+        print(f"{c.name}: {r['total_steps']:,} steps in {r['train_wall_s']:.1f} s wall including build and "
+              f"compilation (final episode reward {r['final_episode_reward']:.1f})")
+        print(f"  = build {r['build_s']:.1f} s + to the end of update 1 {r['train_first_update_s'] - r['build_s']:.1f} s"
+              f" + {r['num_updates'] - 1} more updates {r['train_wall_s'] - r['train_first_update_s']:.1f} s"
+              + (f"; imports before it {r['imports_s']:.1f} s; process to its end {r['process_to_train_end_s']:.1f} s"
+                 if r is runs[0] else ""))
+    res = dict(runs[0], device=dev.device_kind, num_devices=len(jax.devices()), preset=args.preset)
+    if len(runs) > 1:
+        res["configs"] = [dict(r, device=dev.device_kind) for r in runs]
     if args.population > 1:
         names = args.population_configs or [cfg.name]
         members = [dataclasses.replace(bench_config(names[i % len(names)], log=lambda _: None), seed=i // len(names))
                    for i in range(args.population)]
-        res["population"] = population_run(members, train_wall, res)
+        res["population"] = population_run(members, res["train_wall_s"], res)
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=2))
     return res
