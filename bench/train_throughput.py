@@ -82,7 +82,7 @@ def env_only_rate(trainer_obj, num_envs: int, unroll_length: int, seconds: float
     return dict(compile_s=compile_s, steps_per_s=n * num_envs * unroll_length / dt, steps=n * num_envs * unroll_length)
 
 
-def train_once(cfg, imports_s: float) -> dict:
+def train_once(cfg) -> dict:
     """Build and train one configuration with no files written; its timings (the trainer kept for env-only)."""
     from mjx_biped.ppo import trainer
     p = cfg.ppo
@@ -101,7 +101,7 @@ def train_once(cfg, imports_s: float) -> dict:
                 minibatch_size=p.minibatch_size, epochs=p.num_epochs, num_updates=len(hist),
                 total_steps=p.num_updates * p.samples_per_update, train_wall_s=train_wall,
                 train_first_update_s=hist[0]["wall_s"] + build_s,    # train()'s clock starts after build here
-                train_steps_per_s=hist[-1]["steps_per_s"], build_s=build_s, imports_s=imports_s,
+                train_steps_per_s=hist[-1]["steps_per_s"], build_s=build_s,
                 process_to_train_end_s=time.perf_counter() - T_PROCESS0, env_overrides=cfg.env_overrides,
                 sequence_unroll=cfg.network.sequence_unroll, final_episode_reward=hist[-1]["episode/reward"])
 
@@ -150,11 +150,14 @@ def main(argv=None):
         configs.validate(c, len(jax.devices()))
     dev = jax.devices()[0]
     print(f"device: {dev.device_kind} x {len(jax.devices())} ({jax.default_backend()}), jax {jax.__version__}")
-    runs = [train_once(c, imports_s=imports_s if i == 0 else 0.0) for i, c in enumerate(cfgs)]
+    runs = [train_once(c) for c in cfgs]
     cfg, p = cfgs[0], cfgs[0].ppo
-    env_r = env_only_rate(runs[0].pop("trainer"), p.num_envs, p.unroll_length, args.env_seconds)
-    for r in runs[1:]:
+    env_r = env_only_rate(runs[0]["trainer"], p.num_envs, p.unroll_length, args.env_seconds)
+    for r in runs:
         del r["trainer"]
+        r.update(env_steps_per_s=env_r["steps_per_s"], env_compile_s=env_r["compile_s"],
+                 ratio=r["train_steps_per_s"] / env_r["steps_per_s"],
+                 ratio_to_first_config=r["train_steps_per_s"] / runs[0]["train_steps_per_s"])
     print()
     print(f"{'':28s}{'env only':>16s}" + "".join(f"{c.name:>16s}" for c in cfgs))
     print(f"{'steps/s (after compile)':28s}{env_r['steps_per_s']:16,.0f}"
@@ -163,21 +166,19 @@ def main(argv=None):
           + "".join(f"{r['train_first_update_s']:16.1f}" for r in runs))
     print(f"{'training wall s':28s}{'':16s}" + "".join(f"{r['train_wall_s']:16.1f}" for r in runs))
     print(f"{'training / env-only':28s}{'':16s}"
-          + "".join(f"{r['train_steps_per_s'] / env_r['steps_per_s']:16.1%}" for r in runs))
+          + "".join(f"{r['ratio']:16.1%}" for r in runs))
     if len(runs) > 1:
         print(f"{'training / ' + cfg.name:28s}{'':16s}"
-              + "".join(f"{r['train_steps_per_s'] / runs[0]['train_steps_per_s']:16.1%}" for r in runs))
+              + "".join(f"{r['ratio_to_first_config']:16.1%}" for r in runs))
     for c, r in zip(cfgs, runs):
-        r.update(env_steps_per_s=env_r["steps_per_s"], env_compile_s=env_r["compile_s"],
-                 ratio=r["train_steps_per_s"] / env_r["steps_per_s"],
-                 ratio_to_first_config=r["train_steps_per_s"] / runs[0]["train_steps_per_s"])
         print(f"{c.name}: {r['total_steps']:,} steps in {r['train_wall_s']:.1f} s wall including build and "
               f"compilation (final episode reward {r['final_episode_reward']:.1f})")
         print(f"  = build {r['build_s']:.1f} s + to the end of update 1 {r['train_first_update_s'] - r['build_s']:.1f} s"
               f" + {r['num_updates'] - 1} more updates {r['train_wall_s'] - r['train_first_update_s']:.1f} s"
-              + (f"; imports before it {r['imports_s']:.1f} s; process to its end {r['process_to_train_end_s']:.1f} s"
+              + (f"; imports before it {imports_s:.1f} s; process to its end {r['process_to_train_end_s']:.1f} s"
                  if r is runs[0] else ""))
-    res = dict(runs[0], device=dev.device_kind, num_devices=len(jax.devices()), preset=args.preset)
+    res = dict(runs[0], imports_s=imports_s, device=dev.device_kind, num_devices=len(jax.devices()),
+               preset=args.preset)
     if len(runs) > 1:
         res["configs"] = [dict(r, device=dev.device_kind) for r in runs]
     if args.population > 1:
