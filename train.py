@@ -179,9 +179,17 @@ def main(argv=None) -> int:
                 cfgs = [dataclasses.replace(c, seed=s) for c in cfgs for s in args.seeds]
             stamp = f"{datetime.datetime.now(datetime.timezone.utc):%Y%m%dT%H%M%SZ}"
             run_dir = Path(args.run_dir) if args.run_dir else Path("runs") / (
-                f"{cfgs[0].name if len(names) == 1 else 'population'}-{preset}-{stamp}")
+                f"{configs.dir_name(cfgs[0].name) if len(names) == 1 else 'population'}-{preset}-{stamp}")
         for c in cfgs:
             configs.validate(c, len(jax.devices()))
+        member_dirs = [population.member_dir(run_dir, c) for c in cfgs]
+        clash = sorted({str(d) for d in member_dirs if member_dirs.count(d) > 1})
+        if clash and len(cfgs) > 1:
+            raise configs.ConfigError(f"two members would share the directory {clash[0]}: their names differ only "
+                                      f"in brackets against parentheses; name one of them differently")
+        ckpt_lib.check_path(run_dir)
+        for d in member_dirs:
+            ckpt_lib.check_path(d)
         if args.max_updates is not None and args.max_updates < 1:
             raise configs.ConfigError("--max-updates must be >= 1")
         try:

@@ -7,6 +7,7 @@ import json
 
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from mjx_biped.ppo import checkpoint
 
@@ -24,3 +25,23 @@ def test_restore_params_ignores_the_device_the_checkpoint_was_written_on(tmp_pat
     assert step == 7 and config == {"name": "config1"}
     np.testing.assert_array_equal(arrays["normalizer"]["mean"], [0.0, 1.0, 2.0])
     np.testing.assert_array_equal(arrays["params"]["w"], np.ones((2, 2)))
+
+
+def test_a_variant_directory_round_trips_and_a_bracketed_path_is_refused(tmp_path):
+    """A variant with a list value (``reward.imitation_pos_weights=[...]``) names its member directory with
+    parentheses, where a checkpoint saves and restores; a path holding "[" is refused before anything is
+    written, since Orbax writes a checkpoint there that it cannot open (seen with tensorstore 0.1.x)."""
+    from mjx_biped.ppo import configs, population
+    cfg = configs.make_config("config1+reward.imitation_pos_weights=[0.75,0.75,0.5]")
+    assert cfg.env_overrides["reward.imitation_pos_weights"] == [0.75, 0.75, 0.5]
+    member = population.member_dir(tmp_path, cfg)
+    assert member.parent.name == "config1+reward.imitation_pos_weights=(0.75,0.75,0.5)"
+    state = {"w": jnp.arange(4, dtype=jnp.float32)}
+    checkpoint.save(member / "checkpoints", 3, state, {"name": cfg.name})
+    arrays, config, step = checkpoint.restore_params(member / "checkpoints")
+    assert step == 3 and config == {"name": cfg.name}
+    np.testing.assert_array_equal(arrays["w"], [0.0, 1.0, 2.0, 3.0])
+    bad = tmp_path / "w=[1]" / "checkpoints"
+    with pytest.raises(ValueError, match=r"contains '\['.*cannot read back"):
+        checkpoint.save(bad, 1, state, {})
+    assert not bad.exists()

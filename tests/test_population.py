@@ -198,6 +198,9 @@ def test_cli_trains_and_resumes_a_population(tmp_path, capsys):
     assert "2 members ['config1/seed4', 'config1/seed5']" in out and "config1/seed5 | update 2/2" in out
     assert train_cli.main([*common, "--seeds", "4", "5", "--seed", "1", "--run-dir", str(tmp_path / "x")]) == 2
     assert "not both" in capsys.readouterr().err
+    # a run directory the checkpoint store cannot read back is refused before training
+    assert train_cli.main([*common, "--run-dir", str(tmp_path / "w=[1]")]) == 2
+    assert "contains '['" in capsys.readouterr().err and not (tmp_path / "w=[1]").exists()
     assert train_cli.main(["--resume", str(d)]) == 0
     assert "resumed from" in capsys.readouterr().out
     for seed in (4, 5):

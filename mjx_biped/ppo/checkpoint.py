@@ -22,7 +22,23 @@ def _fill_empty(tree):
     return jax.tree.map(lambda x: jnp.zeros((1,), x.dtype) if getattr(x, "size", 1) == 0 else x, tree)
 
 
+# Characters in a directory path with which Orbax writes a checkpoint that it then cannot open (tensorstore
+# reads "[", "]" and "\\" in the path specially): refused up front, before hours of training.
+UNSAFE_PATH_CHARS = "[]\\"
+
+
+def check_path(directory) -> None:
+    """Raise ValueError when ``directory``'s absolute path holds a character of ``UNSAFE_PATH_CHARS``."""
+    path = str(Path(directory).resolve())
+    bad = sorted({ch for ch in path if ch in UNSAFE_PATH_CHARS})
+    if bad:
+        raise ValueError(f"checkpoint directory {path!r} contains {' '.join(map(repr, bad))}: Orbax writes "
+                         f"checkpoints there that it cannot read back; choose a path without "
+                         f"{' '.join(map(repr, UNSAFE_PATH_CHARS))}")
+
+
 def _manager(directory, keep: int | None = 3) -> ocp.CheckpointManager:
+    check_path(directory)
     options = ocp.CheckpointManagerOptions(max_to_keep=keep, create=True, enable_async_checkpointing=False)
     return ocp.CheckpointManager(Path(directory).resolve(), options=options)
 

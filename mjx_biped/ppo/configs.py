@@ -230,8 +230,8 @@ def split_variant(name: str) -> tuple[str, dict[str, Any]]:
     """``"config1+reward.contact_weight=0.6"`` -> ``("config1", {"reward.contact_weight": 0.6})``; a plain
     configuration name -> ``(name, {})``. A ``+`` inside a value (``1e+3``) stays in the value: a new override
     starts only at a ``+`` followed by ``PATH=``. Values are parsed as ``--env-override`` values are."""
-    if "/" in name or any(ch.isspace() for ch in name):
-        raise ConfigError(f"configuration name {name!r}: no '/' or spaces (it names the run's directory)")
+    if "/" in name or "\\" in name or any(ch.isspace() for ch in name):
+        raise ConfigError(f"configuration name {name!r}: no '/', '\\' or spaces (it names the run's directory)")
     base, *parts = name.split(VARIANT_SEP)
     items: list[str] = []
     for part in parts:
@@ -249,6 +249,13 @@ def split_variant(name: str) -> tuple[str, dict[str, Any]]:
             raise ConfigError(f"configuration {name!r} sets {k!r} twice")
         over[k] = v
     return base, over
+
+
+def dir_name(name: str) -> str:
+    """The directory name of a configuration or variant: the name with a list value's brackets written as
+    parentheses (``config1+reward.imitation_pos_weights=(0.75,0.75,0.5)``), since the checkpoint store cannot
+    open paths holding "[" or "]" (``checkpoint.UNSAFE_PATH_CHARS``)."""
+    return name.replace("[", "(").replace("]", ")")
 
 
 def describe(name: str) -> str:

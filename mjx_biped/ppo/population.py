@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from mjx_biped import config_tree, registry
+from mjx_biped.ppo import configs
 from mjx_biped.ppo.configs import ConfigError, TrainConfig
 
 POPULATION_FILE = "population.json"
@@ -41,7 +42,7 @@ def member_name(cfg: TrainConfig) -> str:
 
 
 def member_dir(run_dir, cfg: TrainConfig) -> Path:
-    return Path(run_dir) / cfg.name / f"seed{cfg.seed}"
+    return Path(run_dir) / configs.dir_name(cfg.name) / f"seed{cfg.seed}"
 
 
 def static_env(env_cfg, data_fields) -> dict:
