@@ -22,8 +22,9 @@ def _fill_empty(tree):
     return jax.tree.map(lambda x: jnp.zeros((1,), x.dtype) if getattr(x, "size", 1) == 0 else x, tree)
 
 
-# Characters in a directory path with which Orbax writes a checkpoint that it then cannot open (tensorstore
-# reads "[", "]" and "\\" in the path specially): refused up front, before hours of training.
+# Characters in a directory path under which Orbax writes a checkpoint that it then cannot open (the restore
+# fails with tensorstore's NOT_FOUND for every array; tests/test_checkpoint_portable.py): refused up front,
+# before hours of training.
 UNSAFE_PATH_CHARS = "[]\\"
 
 
