@@ -183,13 +183,10 @@ def main(argv=None) -> int:
         for c in cfgs:
             configs.validate(c, len(jax.devices()))
         member_dirs = [population.member_dir(run_dir, c) for c in cfgs]
-        clash = sorted({str(d) for d in member_dirs if member_dirs.count(d) > 1})
-        if clash and len(cfgs) > 1:
-            raise configs.ConfigError(f"two members would share the directory {clash[0]}: their names differ only "
-                                      f"in brackets against parentheses; name one of them differently")
-        ckpt_lib.check_path(run_dir)
-        for d in member_dirs:
-            ckpt_lib.check_path(d)
+        if len(set(member_dirs)) < len(member_dirs):
+            raise configs.ConfigError(f"two members would share a directory of {[str(d) for d in member_dirs]}: "
+                                      f"their names differ only in brackets against parentheses")
+        ckpt_lib.check_path(run_dir)   # member directories below it are bracket-free (configs.dir_name)
         if args.max_updates is not None and args.max_updates < 1:
             raise configs.ConfigError("--max-updates must be >= 1")
         try:

@@ -30,7 +30,7 @@ def test_restore_params_ignores_the_device_the_checkpoint_was_written_on(tmp_pat
 def test_a_variant_directory_round_trips_and_a_bracketed_path_is_refused(tmp_path):
     """A variant with a list value (``reward.imitation_pos_weights=[...]``) names its member directory with
     parentheses, where a checkpoint saves and restores; a path holding "[" is refused before anything is
-    written, since Orbax writes a checkpoint there that it cannot open (seen with tensorstore 0.1.x)."""
+    written, since Orbax writes a checkpoint there that it cannot open."""
     from mjx_biped.ppo import configs, population
     cfg = configs.make_config("config1+reward.imitation_pos_weights=[0.75,0.75,0.5]")
     assert cfg.env_overrides["reward.imitation_pos_weights"] == [0.75, 0.75, 0.5]
