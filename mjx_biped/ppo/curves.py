@@ -2,18 +2,24 @@
 
     python -m mjx_biped.ppo.curves RUN_DIR [--out RUN_DIR/training_curve.png]
     python -m mjx_biped.ppo.curves RUN_A RUN_B ... --labels A B ... --out compare.png [--x update] [--imitation]
+                                   [--smooth N]
 
 One run: panels against environment steps of episode reward, episode length (control steps), speed error
 (m/s), and the per-step reward terms ``step/reward/<term>``, each with the sign it enters the reward with
 (``rewards.SIGN_IN_REWARD``: the torque penalty drawn negative). Several runs: the first three panels with one
 line per run (``plot_comparison``), against environment steps or PPO updates (``--x update``);
-``--imitation`` adds the per-step hip / knee / ankle position-imitation terms and the policy's entropy.
+``--imitation`` adds the per-step hip / knee / ankle position-imitation terms, each divided by the run's own
+weight (``reward.imitation_pos_weights`` in its config.json) so that runs trained with different weights compare:
+the quotient is the mean of the term's kernel exp(-k |e|) over the batch (1 = on the reference), and the policy's
+entropy; it also prints each run's kernels averaged over its last 10 % of updates. ``--smooth N`` draws the
+running mean over N logged updates. A run's metrics may be kept gzipped (``metrics.csv.gz``).
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import gzip
 from pathlib import Path
 
 import numpy as np
@@ -22,10 +28,9 @@ from mjx_biped.env.rewards import SIGN_IN_REWARD
 
 PANELS = (("episode/reward", "episode reward"), ("episode/length", "episode length (10 ms steps)"),
           ("episode/speed_error_mps", "speed error |v - v*| (m/s)"))
-IMITATION_PANELS = (("step/reward/imitation_hip_pos", "hip position imitation term / step (max 0.75)"),
-                    ("step/reward/imitation_knee_pos", "knee position imitation term / step (max 0.75)"),
-                    ("step/reward/imitation_ankle_pos", "ankle position imitation term / step (max 0.25)"),
-                    ("entropy", "policy entropy (nats)"))
+JOINT_KINDS = ("hip", "knee", "ankle")   # the order of reward.imitation_pos_weights
+IMITATION_PANELS = tuple((f"kernel/{j}", f"{j} position imitation term / its weight (1 = on the reference)")
+                         for j in JOINT_KINDS) + (("entropy", "policy entropy (nats)"),)
 # legend names that say what a logged term holds beyond its name
 TERM_LABELS = {"torque": "-torque (penalty)",
                "alive": "alive (with the paper preset: includes the termination reward)"}
@@ -33,14 +38,60 @@ X_AXES = {"env_steps": ("env_steps", 1e-6, "environment steps (millions)"), "upd
 
 
 def read_metrics(run_dir) -> dict[str, np.ndarray]:
+    """A run's ``metrics.csv`` (or ``metrics.csv.gz``) as columns; empty cells read as NaN."""
     path = Path(run_dir) / "metrics.csv"
+    if not path.is_file() and path.with_suffix(".csv.gz").is_file():
+        path = path.with_suffix(".csv.gz")
     if not path.is_file():
         raise FileNotFoundError(f"{str(path)!r} does not exist (expected a training run directory)")
-    with path.open() as f:
+    with (gzip.open(path, "rt") if path.suffix == ".gz" else path.open()) as f:
         rows = list(csv.DictReader(f))
     if not rows:
         raise ValueError(f"{str(path)!r} has no rows")
     return {k: np.array([float(r[k]) if r[k] not in ("", None) else np.nan for r in rows]) for k in rows[0]}
+
+
+def imitation_pos_weights(run_dir) -> tuple[float, ...]:
+    """The run's hip, knee and ankle position-imitation weights, from its config.json (the environment's
+    defaults under the run's overrides)."""
+    from mjx_biped.ppo import configs, population, runlog
+    cfg = configs.TrainConfig.from_dict(runlog.read_config(run_dir))
+    reward = getattr(population.env_config(cfg), "reward", None)
+    if reward is None or not hasattr(reward, "imitation_pos_weights"):
+        raise ValueError(f"{str(run_dir)!r}: environment {cfg.env!r} has no reward.imitation_pos_weights")
+    return tuple(float(w) for w in reward.imitation_pos_weights)
+
+
+def add_kernels(m: dict, run_dir) -> dict:
+    """``m`` with ``kernel/<joint>`` columns: the position-imitation term per step over the run's weight."""
+    weights = imitation_pos_weights(run_dir)
+    out = dict(m)
+    for j, w in zip(JOINT_KINDS, weights):
+        key = f"step/reward/imitation_{j}_pos"
+        if key in m and w > 0:
+            out[f"kernel/{j}"] = m[key] / w
+    return out
+
+
+def tail_means(m: dict, keys, fraction=0.1) -> dict:
+    """The mean of each column over the last ``fraction`` of the logged updates (NaN cells left out)."""
+    n = len(m["update"])
+    start = min(int(n * (1.0 - fraction)), n - 1)
+    return {k: float(np.nanmean(m[k][start:])) for k in keys if k in m}
+
+
+def running_mean(y: np.ndarray, n: int) -> np.ndarray:
+    """The mean over the last ``n`` values at each point (fewer at the start); NaNs left out."""
+    if n <= 1:
+        return y
+    valid = np.isfinite(y)
+    csum = np.concatenate([[0.0], np.cumsum(np.where(valid, y, 0.0))])
+    ccount = np.concatenate([[0], np.cumsum(valid)])
+    hi = np.arange(1, len(y) + 1)
+    lo = np.maximum(hi - n, 0)
+    count = ccount[hi] - ccount[lo]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(count > 0, (csum[hi] - csum[lo]) / count, np.nan)
 
 
 def plot_curves(run_dir, out=None, title=None) -> Path:
@@ -77,9 +128,9 @@ def _save(fig, out: Path) -> Path:
     return out
 
 
-def plot_comparison(run_dirs, labels, out, title=None, x="env_steps", panels=PANELS) -> Path:
-    """``panels`` ((metrics.csv column, label), ...) of several runs against ``x`` (a key of ``X_AXES``), one
-    line per run; three panels a row."""
+def plot_comparison(run_dirs, labels, out, title=None, x="env_steps", panels=PANELS, smooth=1) -> Path:
+    """``panels`` ((metrics.csv column or ``kernel/<joint>``, label), ...) of several runs against ``x`` (a key of
+    ``X_AXES``), one line per run, each the running mean over ``smooth`` logged updates; three panels a row."""
     if len(labels) != len(run_dirs):
         raise ValueError(f"{len(labels)} labels for {len(run_dirs)} runs: give one label per run")
     if x not in X_AXES:
@@ -94,9 +145,11 @@ def plot_comparison(run_dirs, labels, out, title=None, x="env_steps", panels=PAN
     axes = axes.ravel()
     for run_dir, label in zip(run_dirs, labels):
         m = read_metrics(run_dir)
+        if any(key.startswith("kernel/") for key, _ in panels):
+            m = add_kernels(m, run_dir)
         for ax, (key, _) in zip(axes, panels):
             if key in m:
-                ax.plot(m[column] * scale, m[key], lw=1.2, label=label)
+                ax.plot(m[column] * scale, running_mean(m[key], smooth), lw=1.2, label=label)
     for ax in axes[len(panels):]:
         ax.axis("off")
     for ax, (_, ylabel) in zip(axes, panels):
@@ -116,7 +169,9 @@ def main(argv=None):
     p.add_argument("--out", type=Path, help="required with several runs")
     p.add_argument("--title")
     p.add_argument("--x", default="env_steps", choices=sorted(X_AXES), help="several runs: the x axis")
-    p.add_argument("--imitation", action="store_true", help="several runs: add the imitation terms and entropy")
+    p.add_argument("--imitation", action="store_true",
+                   help="several runs: add the position-imitation terms over their weights, and entropy")
+    p.add_argument("--smooth", type=int, default=1, help="several runs: running mean over N logged updates")
     args = p.parse_args(argv)
     if len(args.run_dirs) == 1:
         print(f"wrote {plot_curves(args.run_dirs[0], args.out, args.title)}")
@@ -124,8 +179,16 @@ def main(argv=None):
     if args.out is None:
         p.error("--out is required when comparing several runs")
     labels = args.labels or [d.name for d in args.run_dirs]
+    if args.smooth < 1:
+        p.error(f"--smooth {args.smooth}: expected a number of updates >= 1")
     panels = PANELS + IMITATION_PANELS if args.imitation else PANELS
-    print(f"wrote {plot_comparison(args.run_dirs, labels, args.out, args.title, args.x, panels)}")
+    print(f"wrote {plot_comparison(args.run_dirs, labels, args.out, args.title, args.x, panels, args.smooth)}")
+    if args.imitation:
+        keys = [f"kernel/{j}" for j in JOINT_KINDS] + ["episode/speed_error_mps"]
+        print("last 10 % of updates: " + " | ".join(keys))
+        for run_dir, label in zip(args.run_dirs, labels):
+            means = tail_means(add_kernels(read_metrics(run_dir), run_dir), keys)
+            print(f"{label}: " + " | ".join(f"{means.get(k, float('nan')):.3f}" for k in keys))
 
 
 if __name__ == "__main__":
