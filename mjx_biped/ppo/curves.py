@@ -10,8 +10,8 @@ One run: panels against environment steps of episode reward, episode length (con
 line per run (``plot_comparison``), against environment steps or PPO updates (``--x update``);
 ``--imitation`` adds the per-step hip / knee / ankle position-imitation terms, each divided by the run's own
 weight (``reward.imitation_pos_weights`` in its config.json) so that runs trained with different weights compare:
-the quotient is the mean of the term's kernel exp(-k |e|) over the batch (1 = on the reference), and the policy's
-entropy; it also prints each run's kernels averaged over its last 10 % of updates. ``--smooth N`` draws the
+the quotient is the batch mean of the term's kernel exp(-k sqrt(e_right^2 + e_left^2)) (1 = on the reference),
+and the policy's entropy; it also prints each run's kernels averaged over its last 10 % of updates. ``--smooth N`` draws the
 running mean over N logged updates. A run's metrics may be kept gzipped (``metrics.csv.gz``).
 """
 
