@@ -83,3 +83,9 @@ def test_running_mean_against_a_loop():
     expected = [np.nanmean(y[max(0, i - 2):i + 1]) for i in range(len(y))]
     np.testing.assert_allclose(curves.running_mean(y, 3), expected)
     np.testing.assert_array_equal(curves.running_mean(y, 1), y)
+
+
+def test_default_labels_are_the_shortest_endings_that_differ(tmp_path):
+    a, b, c = tmp_path / "aw05" / "seed0", tmp_path / "hk125" / "seed0", tmp_path / "hk125" / "seed1"
+    assert curves.default_labels([a, b, c]) == ["aw05/seed0", "hk125/seed0", "hk125/seed1"]
+    assert curves.default_labels([b, c]) == ["seed0", "seed1"]

@@ -80,6 +80,17 @@ def tail_means(m: dict, keys, fraction=0.1) -> dict:
     return {k: float(np.nanmean(m[k][start:])) for k in keys if k in m}
 
 
+def default_labels(run_dirs) -> list[str]:
+    """The shortest trailing parts of the run directories' paths that tell them apart (``seed0`` for one run,
+    ``aw05/seed0`` and ``hk125/seed0`` for the same seed of two variants)."""
+    parts = [Path(d).resolve().parts for d in run_dirs]
+    for n in range(1, max(len(q) for q in parts) + 1):
+        labels = ["/".join(q[-n:]) for q in parts]
+        if len(set(labels)) == len(labels):
+            return labels
+    return labels
+
+
 def running_mean(y: np.ndarray, n: int) -> np.ndarray:
     """The mean over the last ``n`` values at each point (fewer at the start); NaNs left out."""
     if n <= 1:
@@ -165,7 +176,7 @@ def plot_comparison(run_dirs, labels, out, title=None, x="env_steps", panels=PAN
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("run_dirs", type=Path, nargs="+")
-    p.add_argument("--labels", nargs="+", help="one per run (several runs; default: the directory names)")
+    p.add_argument("--labels", nargs="+", help="one per run (several runs; default: the shortest path endings that differ)")
     p.add_argument("--out", type=Path, help="required with several runs")
     p.add_argument("--title")
     p.add_argument("--x", default="env_steps", choices=sorted(X_AXES), help="several runs: the x axis")
@@ -178,7 +189,7 @@ def main(argv=None):
         return
     if args.out is None:
         p.error("--out is required when comparing several runs")
-    labels = args.labels or [d.name for d in args.run_dirs]
+    labels = args.labels or default_labels(args.run_dirs)
     if args.smooth < 1:
         p.error(f"--smooth {args.smooth}: expected a number of updates >= 1")
     panels = PANELS + IMITATION_PANELS if args.imitation else PANELS
