@@ -59,6 +59,8 @@ def noisy_envs():
     ({"terrain.noisy_resolution_m": 0.3}, "terrain.noisy_resolution_m"),
     ({"reward.torque_reduction": "max"}, "reward.torque_reduction"),
     ({"reward.contact_weight": -0.1}, "reward.contact_weight"),
+    ({"reward.torso_pitch_weight": -0.5}, r"reward.torso_pitch_weight=-0.5.*>= 0"),
+    ({"reward.torso_pitch_exp_scale": 0.0}, "reward.torso_pitch_exp_scale"),
     ({"reward.speed_wieght": 1.0}, r"no field 'reward.speed_wieght'.*'reward.speed_weight'"),
     ({"terrain": "noisy", "solver_loop": "scan"}, "solver.loop='scan'"),   # the flat layout's names, checked
 ])
@@ -160,16 +162,21 @@ CFG_A = EnvConfig(reward_preset="authors").reward
 def test_imitation_terms_by_hand():
     dq = jnp.array([0.1, -0.2, 0.3, 0.05, 0.4, -0.1])   # right hip, knee, ankle, left hip, knee, ankle
     dqd = jnp.array([1.0, 2.0, -3.0, -1.5, 0.5, 2.5])
-    t = R.imitation(dq, dqd, CFG)
+    t = R.imitation(dq, dqd, 0.2, CFG)
     assert float(t["imitation_hip_pos"]) == pytest.approx(0.75 * math.exp(-5 * math.hypot(0.1, 0.05)), rel=1e-6)
     assert float(t["imitation_knee_pos"]) == pytest.approx(0.75 * math.exp(-5 * math.hypot(-0.2, 0.4)), rel=1e-6)
     assert float(t["imitation_ankle_pos"]) == pytest.approx(0.25 * math.exp(-5 * math.hypot(0.3, -0.1)), rel=1e-6)
     assert float(t["imitation_hip_vel"]) == pytest.approx(0.15 * math.exp(-0.2 * math.hypot(1.0, -1.5)), rel=1e-6)
     assert float(t["imitation_knee_vel"]) == pytest.approx(0.15 * math.exp(-0.2 * math.hypot(2.0, 0.5)), rel=1e-6)
     assert float(t["imitation_ankle_vel"]) == pytest.approx(0.05 * math.exp(-0.2 * math.hypot(-3.0, 2.5)), rel=1e-6)
-    ta = R.imitation(dq, dqd, CFG_A)
+    assert float(t["imitation_torso_pos"]) == 0.0     # no torso term in the paper's configurations
+    torso = dataclasses.replace(CFG, torso_pitch_weight=0.5)
+    for pitch in (0.2, -0.2):
+        assert float(R.imitation(dq, dqd, pitch, torso)["imitation_torso_pos"]) == pytest.approx(
+            0.5 * math.exp(-5 * 0.2), rel=1e-6)
+    ta = R.imitation(dq, dqd, 0.2, CFG_A)
     assert float(ta["imitation_ankle_vel"]) == pytest.approx(0.1 * math.exp(-0.2 * math.hypot(-3.0, 2.5)), rel=1e-6)
-    perfect = R.imitation(jnp.zeros(6), jnp.zeros(6), CFG)
+    perfect = R.imitation(jnp.zeros(6), jnp.zeros(6), 0.0, CFG)
     assert sum(float(v) for v in perfect.values()) == pytest.approx(0.75 + 0.75 + 0.25 + 0.15 + 0.15 + 0.05)
 
 
@@ -218,8 +225,8 @@ def test_speed_torque_and_total_by_hand():
     assert float(R.torque(tau, CFG)) == pytest.approx(410 / 1000, rel=1e-6)
     assert float(R.torque(tau, CFG_A)) == pytest.approx(410 / 7 / 1000, rel=1e-6)
     terms = {k: jnp.float32(0.1 * (i + 1)) for i, k in enumerate(R.TERMS)}
-    r_im = sum(0.1 * (i + 1) for i in range(6))
-    r_gait = 0.7 + 0.8 + 0.9 - 1.0
+    r_im = sum(0.1 * (i + 1) for i in range(7))    # six joint terms and the torso's
+    r_gait = 0.8 + 0.9 + 1.0 - 1.1
     cfg = dataclasses.replace(CFG, imitation_decay_alpha=0.5)   # a RewardConfig's own field
     for p in (0.0, 0.4, 1.0):
         want = (1 - 0.5 * p) * r_im + (1 + 0.5 * p) * r_gait

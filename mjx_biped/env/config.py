@@ -111,6 +111,8 @@ class RewardConfig:
     imitation_vel_weights: Optional[tuple] = None       # hip, knee, ankle (preset)
     imitation_pos_exp_scale: float = 5.0
     imitation_vel_exp_scale: float = 0.2
+    torso_pitch_weight: float = 0.0          # not in the paper: w_torso exp(-k |pitch|), the trunk kept upright
+    torso_pitch_exp_scale: float = 5.0       # 1/rad
     speed_weight: float = 0.6
     speed_exp_scale: Optional[float] = None
     torque_scale: float = 1e-3
@@ -276,14 +278,15 @@ class EnvConfig:
             v = getattr(w, name)
             if len(v) != 3 or any(x < 0 for x in v):
                 fail(f"reward.{name}", v, "3 weights >= 0 (hip, knee, ankle)")
-        if not w.contact_weight >= 0:
-            fail("reward.contact_weight", w.contact_weight, ">= 0")
+        for name in ("contact_weight", "torso_pitch_weight"):
+            if not getattr(w, name) >= 0:
+                fail(f"reward.{name}", getattr(w, name), ">= 0")
         if w.torque_reduction not in TORQUE_REDUCTIONS:
             fail("reward.torque_reduction", w.torque_reduction, f"one of {TORQUE_REDUCTIONS}")
         if w.termination_reward_mode not in TERMINATION_REWARD_MODES:
             fail("reward.termination_reward_mode", w.termination_reward_mode, f"one of {TERMINATION_REWARD_MODES}")
-        for name in ("imitation_pos_exp_scale", "imitation_vel_exp_scale", "speed_exp_scale", "torque_scale",
-                     "contact_force_threshold_n", "terminate_pitch_rad"):
+        for name in ("imitation_pos_exp_scale", "imitation_vel_exp_scale", "torso_pitch_exp_scale", "speed_exp_scale",
+                     "torque_scale", "contact_force_threshold_n", "terminate_pitch_rad"):
             if not getattr(w, name) > 0:
                 fail(f"reward.{name}", getattr(w, name), "> 0")
 
@@ -306,8 +309,9 @@ class EnvConfig:
 MEMBER_DATA_FIELDS = (
     "reward.imitation_decay_alpha", "reward.imitation_reward", "reference_in_observation", "reset.rsi",
     "reset.rsi_window_s", "reward.imitation_pos_weights", "reward.imitation_vel_weights",
-    "reward.imitation_pos_exp_scale", "reward.imitation_vel_exp_scale", "reward.speed_weight",
-    "reward.speed_exp_scale", "reward.torque_scale", "reward.alive_reward", "reward.alive_band_penalty",
+    "reward.imitation_pos_exp_scale", "reward.imitation_vel_exp_scale", "reward.torso_pitch_weight",
+    "reward.torso_pitch_exp_scale", "reward.speed_weight", "reward.speed_exp_scale", "reward.torque_scale",
+    "reward.alive_reward", "reward.alive_band_penalty",
     "reward.alive_band_m", "reward.terminate_pitch_rad", "reward.terminate_height_range_m",
     "reward.termination_reward", "reward.contact_weight", "reward.contact_force_threshold_n",
     "reward.swing_clearance_m",

@@ -2,12 +2,16 @@
 
     r = w_imitation r_imitation + w_gait r_gait,   w_imitation = 1 - alpha p,  w_gait = 1 + alpha p
     r_imitation = sum over hip, knee, ankle of  w_pos exp(-k_pos ||(dq_r, dq_l)||) + w_vel exp(-k_vel ||(dqd_r, dqd_l)||)
+                  + w_torso exp(-k_torso |pitch|)
     r_gait = r_alive + r_contact + r_speed - r_torque
 
 Conventions: ``height_m`` is the torso CoM's height above the terrain directly under it (world vertical);
 ``pitch_rad`` the torso pitch relative to the world; ``dq``/``dqd`` are reference minus actual for the six
 leg joints in gait order (right hip, knee, ankle, left hip, knee, ankle); foot quantities are indexed
 (right, left). Gait phases: 0 double support, 1 right swing, 2 left swing, 3 flight.
+The torso term is not in the paper (its w_torso is 0 in every paper configuration): it imitates the upright
+trunk of the human data, which the joint references leave free, since a policy with the world-actuated torso can
+hold any lean for a small torque penalty.
 All numbers come from a ``RewardConfig`` (``cfg``: an ``EnvConfig``'s ``reward`` group); the step's terms are returned by ``terms`` as a dict and
 summed by ``total``.
 """
@@ -19,7 +23,7 @@ import jax.numpy as jnp
 
 DOUBLE_SUPPORT, RIGHT_SWING, LEFT_SWING, FLIGHT = 0, 1, 2, 3
 JOINT_KINDS = ("hip", "knee", "ankle")
-IMITATION_TERMS = tuple(f"imitation_{k}_{w}" for k in JOINT_KINDS for w in ("pos", "vel"))
+IMITATION_TERMS = tuple(f"imitation_{k}_{w}" for k in JOINT_KINDS for w in ("pos", "vel")) + ("imitation_torso_pos",)
 GAIT_TERMS = ("alive", "contact", "speed", "torque")
 TERMS = IMITATION_TERMS + GAIT_TERMS
 # the sign with which each term (as ``terms`` returns it) enters r_gait / r_imitation: the torque term is a
@@ -32,9 +36,10 @@ def bilateral_exp(err_right, err_left, weight, exp_scale):
     return weight * jnp.exp(-exp_scale * jnp.sqrt(err_right ** 2 + err_left ** 2))
 
 
-def imitation(dq, dqd, cfg) -> dict:
-    """The six imitation terms from the position and velocity errors ``[6]`` (gait order)."""
-    out = {}
+def imitation(dq, dqd, pitch_rad, cfg) -> dict:
+    """The imitation terms from the joints' position and velocity errors ``[6]`` (gait order) and the torso
+    pitch (its reference is upright, 0)."""
+    out = {"imitation_torso_pos": cfg.torso_pitch_weight * jnp.exp(-cfg.torso_pitch_exp_scale * jnp.abs(pitch_rad))}
     for j, kind in enumerate(JOINT_KINDS):
         out[f"imitation_{kind}_pos"] = bilateral_exp(dq[j], dq[3 + j], cfg.imitation_pos_weights[j],
                                                      cfg.imitation_pos_exp_scale)
@@ -96,7 +101,7 @@ def decay_weights(progress, cfg):
 
 
 def terms(dq, dqd, height_m, pitch_rad, force_n, count, clearance_m, v_mps, v_cmd_mps, tau_nm, cfg) -> dict:
-    out = imitation(dq, dqd, cfg)
+    out = imitation(dq, dqd, pitch_rad, cfg)
     out["alive"] = alive(height_m, pitch_rad, cfg)
     out["contact"] = contact(force_n, count, clearance_m, cfg)
     out["speed"] = speed(v_mps, v_cmd_mps, cfg)
