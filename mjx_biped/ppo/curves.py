@@ -30,7 +30,8 @@ PANELS = (("episode/reward", "episode reward"), ("episode/length", "episode leng
           ("episode/speed_error_mps", "speed error |v - v*| (m/s)"))
 JOINT_KINDS = ("hip", "knee", "ankle")   # the order of reward.imitation_pos_weights
 IMITATION_PANELS = tuple((f"kernel/{j}", f"{j} position imitation term / its weight (1 = on the reference)")
-                         for j in JOINT_KINDS) + (("entropy", "policy entropy (nats)"),)
+                         for j in JOINT_KINDS) + (
+    ("step/pitch_rad", "torso pitch, mean over steps (rad, + = leaning back)"), ("entropy", "policy entropy (nats)"))
 # legend names that say what a logged term holds beyond its name
 TERM_LABELS = {"torque": "-torque (penalty)",
                "alive": "alive (with the paper preset: includes the termination reward)"}
@@ -195,7 +196,7 @@ def main(argv=None):
     panels = PANELS + IMITATION_PANELS if args.imitation else PANELS
     print(f"wrote {plot_comparison(args.run_dirs, labels, args.out, args.title, args.x, panels, args.smooth)}")
     if args.imitation:
-        keys = [f"kernel/{j}" for j in JOINT_KINDS] + ["episode/speed_error_mps"]
+        keys = [f"kernel/{j}" for j in JOINT_KINDS] + ["step/pitch_rad", "episode/speed_error_mps"]
         print("last 10 % of updates: " + " | ".join(keys))
         for run_dir, label in zip(args.run_dirs, labels):
             means = tail_means(add_kernels(read_metrics(run_dir), run_dir), keys)
