@@ -3,10 +3,11 @@
 Configurations (network + environment switches): config1 (MLP 256x256), config2 (LSTM 64 -> 256),
 config3 (LSTM 256 -> 256), decay025 / decay05 (imitation decay alpha 0.25 / 0.5), norsi (no reference state
 initialisation), ppo_baseline (no imitation reward, references observed), noref (no reference at all).
-Size presets: gpu-paper (15 M steps, 8192 envs x 16 steps, the paper's minibatch of 256), gpu (15 M steps,
-8192 x 20, minibatch 5120: faster, learns worse), cpu (6 M steps, 256 envs x 20, minibatch 256: the shipped
-CPU policy, about an hour on 2 cores), cpu-smoke (a couple of minutes on a CPU); auto (default) picks
-gpu-paper on a GPU and cpu-smoke otherwise.
+Size presets: gpu-human (15 M steps, 8192 envs x 2 steps, the paper's minibatch of 256, and imitation weights
+hip / knee / ankle 1.25 / 1.25 / 0.5 with a torso-upright term: the GPU recipe that imitates), gpu-paper (the
+paper's weights, 8192 x 16: walks crouched), gpu (8192 x 20, minibatch 5120: faster, learns worse), cpu (6 M
+steps, 256 envs x 20, minibatch 256, the paper's weights: the shipped CPU policy, about an hour on 2 cores),
+cpu-smoke (a couple of minutes on a CPU); auto (default) picks gpu-human on a GPU and cpu-smoke otherwise.
 
 Every run directory gets config.json, run.json (config, seed, package versions, devices, git commit),
 metrics.csv, TensorBoard events under tb/, and orbax checkpoints under checkpoints/.
@@ -109,7 +110,7 @@ def build_config(args, backend: str, name: str | None = None, num_devices: int =
 
     preset = args.preset or "auto"
     if preset == "auto":
-        preset = "gpu-paper" if backend in ("gpu", "cuda", "rocm") else "cpu-smoke"
+        preset = "gpu-human" if backend in ("gpu", "cuda", "rocm") else "cpu-smoke"
     over = {"ppo": {}, "network": {}, "run": {}}
     for flag, section, field, *_ in FIELD_FLAGS:
         if getattr(args, _dest(flag)) is not None:
@@ -138,7 +139,8 @@ def main(argv=None) -> int:
         print(f"{'NAME+PATH=VALUE':14s} a variant: configuration NAME with environment overrides of its own, e.g. "
               f"config1+reward.contact_weight=0.6")
         for name, kw in configs.SIZE_PRESETS.items():
-            print(f"--preset {name:10s} {kw}")
+            env_kw = configs.SIZE_PRESET_ENV.get(name)
+            print(f"--preset {name:10s} {kw}" + (f"  env overrides: {env_kw}" if env_kw else ""))
         return 0
 
     import jax

@@ -1,6 +1,6 @@
 """Training throughput beside the environment's own step rate, at the same num_envs, in one run.
 
-    python bench/train_throughput.py                                   # GPU: config1, preset gpu-paper (15 M steps)
+    python bench/train_throughput.py                                   # GPU: config1, preset gpu-human (15 M steps)
     python bench/train_throughput.py --preset gpu --total-steps 3000000                 # another recipe, shorter
     python bench/train_throughput.py --env toy --preset cpu-smoke --num-envs 256        # CPU, quick
     python bench/train_throughput.py --env-override solver.cholesky=unrolled --env-override solver.linesearch=while
@@ -111,7 +111,7 @@ def main(argv=None):
     ap.add_argument("--config", nargs="+", default=["config1"],
                     help="one or more configurations, trained in turn and printed side by side")
     ap.add_argument("--env", default="biped")
-    ap.add_argument("--preset", default="gpu-paper", help="train.py's size preset the run starts from")
+    ap.add_argument("--preset", default="gpu-human", help="train.py's size preset the run starts from")
     ap.add_argument("--num-envs", type=int)
     ap.add_argument("--unroll-length", type=int)
     ap.add_argument("--minibatch-size", type=int)

@@ -581,14 +581,29 @@ def test_cli_trains_and_resumes_toy(tmp_path, capsys, monkeypatch):
         assert (d / f).is_file(), f
 
 
-def test_auto_preset_is_the_papers_minibatch_on_a_gpu():
-    """--preset auto: gpu-paper (minibatch 256) on a GPU backend, cpu-smoke otherwise; 'cpu' is the CPU recipe."""
+def test_auto_preset_is_the_imitating_recipe_on_a_gpu():
+    """--preset auto: gpu-human (minibatch 256, 2-step unrolls, its reward changes) on a GPU backend, cpu-smoke
+    otherwise; 'cpu' is the CPU recipe at the paper's weights. The preset's environment overrides come after
+    the configuration's own and before the run's and the variant's, and only for the biped."""
     sys.path.insert(0, str(ROOT))
     import train as train_cli
     args = train_cli.parse_args(["--config", "config1"])[1]
     on_gpu, preset = train_cli.build_config(args, "gpu")
-    assert preset == "gpu-paper" and on_gpu.ppo == make_config("config1", preset="gpu-paper").ppo
-    assert on_gpu.ppo.minibatch_size == 256
+    assert preset == "gpu-human" and on_gpu == make_config("config1", preset="gpu-human")
+    assert (on_gpu.ppo.num_envs, on_gpu.ppo.unroll_length, on_gpu.ppo.minibatch_size) == (8192, 2, 256)
+    assert on_gpu.ppo.num_updates == 916
+    assert on_gpu.env_overrides == {"reward.imitation_pos_weights": [1.25, 1.25, 0.5], "reward.torso_pitch_weight": 0.5}
+    from mjx_biped.ppo.population import env_config
+    env = env_config(on_gpu)
+    assert env.reward.imitation_pos_weights == (1.25, 1.25, 0.5) and env.reward.torso_pitch_weight == 0.5
+    decay = make_config("decay05", preset="gpu-human").env_overrides      # the configuration's own stays
+    assert decay["reward.imitation_decay_alpha"] == 0.5 and decay["reward.torso_pitch_weight"] == 0.5
+    mine = make_config("config1+reward.torso_pitch_weight=0.0", preset="gpu-human",
+                       env_overrides={"reward.imitation_pos_weights": [0.75, 0.75, 0.25]}).env_overrides
+    assert mine == {"reward.imitation_pos_weights": [0.75, 0.75, 0.25], "reward.torso_pitch_weight": 0.0}
+    assert make_config("config1", preset="gpu-human", env="toy").env_overrides == {}
+    for paper_preset in ("gpu-paper", "cpu", "cpu-smoke"):   # the paper's weights, no torso term
+        assert env_config(make_config("config1", preset=paper_preset)).reward.torso_pitch_weight == 0.0
     on_cpu, preset = train_cli.build_config(args, "cpu")
     assert preset == "cpu-smoke" and on_cpu.ppo == make_config("config1", preset="cpu-smoke").ppo
     cpu = make_config("config1", preset="cpu").ppo

@@ -17,9 +17,9 @@ Rollout horizon mapping. The paper's horizon of 8192 steps is collected by one e
 ``minibatch_size`` counts transitions, as the paper's 256 does; an update makes
 ``num_epochs * samples_per_update / minibatch_size`` gradient steps. Over a whole run the number of gradient
 steps is ``num_epochs * total_env_steps / minibatch_size`` whatever the horizon, so ``minibatch_size = 256``
-gives the paper's total (5 x 15 M / 256 = 293 k gradient steps) and the paper's sample reuse (preset
-``gpu-paper``, the default on a GPU); the ``gpu`` preset keeps instead the paper's 32 minibatches per epoch, each of 5120
-transitions (14.7 k gradient steps in all, 20x larger), for throughput.
+gives the paper's total (5 x 15 M / 256 = 293 k gradient steps) and the paper's sample reuse (presets
+``gpu-paper`` and ``gpu-human``, the default on a GPU); the ``gpu`` preset keeps instead the paper's 32
+minibatches per epoch, each of 5120 transitions (14.7 k gradient steps in all, 20x larger), for throughput.
 For the recurrent configurations a minibatch is made of whole ``unroll_length`` segments of single
 environments (truncated back-propagation through time over the unroll), so ``minibatch_size`` must be a
 multiple of ``unroll_length``; the MLP shuffles single transitions, as Stable-Baselines3 does.
@@ -189,7 +189,8 @@ CONFIGS: dict[str, tuple[NetworkConfig, dict, str]] = {
 # Measured (docs/training/README.md): at equal samples, the paper's minibatch of 256 learns far better than
 # larger minibatches (fewer gradient steps): on the CPU, 256 envs x 20, minibatch 1280 had episode reward 466
 # at 3 M steps and walked at 0.1-0.25 m/s when asked for 0.4-0.8 m/s; minibatch 256 had 801 at 3 M steps and
-# its 6 M-step policy passes the walk test (mean |v - v*| 0.022 m/s). So ``auto`` picks ``gpu-paper`` on a GPU.
+# its 6 M-step policy passes the walk test (mean |v - v*| 0.022 m/s). ``gpu-paper``'s 115 updates walk but crouch;
+# ``auto`` picks ``gpu-human`` on a GPU.
 SIZE_PRESETS: dict[str, dict[str, Any]] = {
     # The paper's 15 M steps on one GPU with the paper's minibatch of 256 transitions: the paper's number of
     # gradient steps (5 x 15 M / 256 = 293 k) and sample reuse; 8192 envs x 16 steps (256 = 16 segments of 16
@@ -202,11 +203,24 @@ SIZE_PRESETS: dict[str, dict[str, Any]] = {
     # The shipped CPU policy's recipe: 256 envs x 20 steps, the paper's minibatch, 6 M steps (about an hour on
     # a 2-core CPU).
     "cpu": dict(total_env_steps=6_000_000, num_envs=256, unroll_length=20, minibatch_size=256),
+    # The GPU recipe that imitates (the default on a GPU; docs/training/README.md, 2026-12-22): the paper's
+    # minibatch and 15 M steps with 2-step unrolls, 8192 x 2 = 16 384 samples per update (2x the paper's
+    # horizon), 916 updates where gpu-paper has 115, the same total of gradient steps; with the reward
+    # changes of SIZE_PRESET_ENV.
+    "gpu-human": dict(total_env_steps=15_000_000, num_envs=8192, unroll_length=2, minibatch_size=256),
     # A run of a few minutes on a 2-core CPU (compilation included); it does not learn to walk.
     "cpu-smoke": dict(total_env_steps=40 * 32 * 16, num_envs=32, unroll_length=16, minibatch_size=128),
 }
 SIZE_PRESET_RUN = {"gpu": dict(checkpoint_every_updates=25), "gpu-paper": dict(checkpoint_every_updates=25),
+                   "gpu-human": dict(checkpoint_every_updates=229),
                    "cpu": dict(checkpoint_every_updates=20), "cpu-smoke": dict(checkpoint_every_updates=10)}
+# Biped environment overrides a preset brings (applied after the configuration's own, before the run's):
+# ``gpu-human`` departs from the paper's imitation weights (hip, knee, ankle 0.75 / 0.75 / 0.25) and adds the
+# torso-upright term (not in the paper). At the paper's weights the 2-step-unroll recipes missed the walk
+# test's imitation limits in 4 of 4 seeds (the ankle in 3); ankle 0.5 alone passed 2 of 3 seeds and hip / knee
+# 1.25 with it 2 of 3, the failures leaning back (torso 5.2 and 9.3 deg); with the torso term 0.5 as well, 2 of
+# 2 seeds pass (torso 1.2 / 2.4 deg).
+SIZE_PRESET_ENV = {"gpu-human": {"reward.imitation_pos_weights": [1.25, 1.25, 0.5], "reward.torso_pitch_weight": 0.5}}
 
 
 def parse_env_override(item: str) -> tuple[str, Any]:
@@ -269,8 +283,8 @@ def make_config(name: str = "config1", preset: str | None = None, env: str = "bi
                 env_overrides: dict | None = None, ppo_overrides: dict | None = None,
                 network_overrides: dict | None = None, **run_overrides) -> TrainConfig:
     """Build a TrainConfig from a configuration/ablation name (or a variant name, ``split_variant``), a size
-    preset and explicit overrides. Environment overrides apply in the order: the configuration's own, then
-    ``env_overrides``, then the variant's."""
+    preset and explicit overrides. Environment overrides apply in the order: the configuration's own, then the
+    preset's (``SIZE_PRESET_ENV``, biped only), then ``env_overrides``, then the variant's."""
     base, variant_over = split_variant(name)
     if base not in CONFIGS:
         raise ConfigError(f"unknown configuration {base!r}" + (f" in {name!r}" if variant_over else "")
@@ -293,6 +307,8 @@ def make_config(name: str = "config1", preset: str | None = None, env: str = "bi
     if bad:
         raise ConfigError(f"unknown run option(s) {sorted(bad)}")
     eo = dict(env_over)
+    if env == "biped":
+        eo.update(SIZE_PRESET_ENV.get(preset, {}))
     eo.update(env_overrides or {})
     eo.update(variant_over)
     cfg = TrainConfig(name=name, env=env, env_overrides=eo,
