@@ -203,7 +203,7 @@ SIZE_PRESETS: dict[str, dict[str, Any]] = {
     # The shipped CPU policy's recipe: 256 envs x 20 steps, the paper's minibatch, 6 M steps (about an hour on
     # a 2-core CPU).
     "cpu": dict(total_env_steps=6_000_000, num_envs=256, unroll_length=20, minibatch_size=256),
-    # The GPU recipe that imitates (the default on a GPU; docs/training/README.md, 2026-12-22): the paper's
+    # The GPU recipe that imitates (the default on a GPU; measurements in docs/training/README.md): the paper's
     # minibatch and 15 M steps with 2-step unrolls, 8192 x 2 = 16 384 samples per update (2x the paper's
     # horizon), 916 updates where gpu-paper has 115, the same total of gradient steps; with the reward
     # changes of SIZE_PRESET_ENV.
