@@ -23,7 +23,8 @@ import jax.numpy as jnp
 
 DOUBLE_SUPPORT, RIGHT_SWING, LEFT_SWING, FLIGHT = 0, 1, 2, 3
 JOINT_KINDS = ("hip", "knee", "ankle")
-IMITATION_TERMS = tuple(f"imitation_{k}_{w}" for k in JOINT_KINDS for w in ("pos", "vel")) + ("imitation_torso_pos",)
+IMITATION_TERMS = (tuple(f"imitation_{k}_{w}" for k in JOINT_KINDS for w in ("pos", "vel"))
+                   + ("imitation_torso_pos",))
 GAIT_TERMS = ("alive", "contact", "speed", "torque")
 TERMS = IMITATION_TERMS + GAIT_TERMS
 # the sign with which each term (as ``terms`` returns it) enters r_gait / r_imitation: the torque term is a

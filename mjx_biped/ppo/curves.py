@@ -11,8 +11,9 @@ line per run (``plot_comparison``), against environment steps or PPO updates (``
 ``--imitation`` adds the per-step hip / knee / ankle position-imitation terms, each divided by the run's own
 weight (``reward.imitation_pos_weights`` in its config.json) so that runs trained with different weights compare:
 the quotient is the batch mean of the term's kernel exp(-k sqrt(e_right^2 + e_left^2)) (1 = on the reference),
-and the policy's entropy; it also prints each run's kernels averaged over its last 10 % of updates. ``--smooth N`` draws the
-running mean over N logged updates. A run's metrics may be kept gzipped (``metrics.csv.gz``).
+and the torso pitch and the policy's entropy; it also prints each run's kernels averaged over its last 10 % of
+updates. ``--smooth N`` draws the running mean over N logged updates. A run's metrics may be kept gzipped
+(``metrics.csv.gz``).
 """
 
 from __future__ import annotations
@@ -24,11 +25,10 @@ from pathlib import Path
 
 import numpy as np
 
-from mjx_biped.env.rewards import SIGN_IN_REWARD
+from mjx_biped.env.rewards import JOINT_KINDS, SIGN_IN_REWARD   # JOINT_KINDS: the order of imitation_pos_weights
 
 PANELS = (("episode/reward", "episode reward"), ("episode/length", "episode length (10 ms steps)"),
           ("episode/speed_error_mps", "speed error |v - v*| (m/s)"))
-JOINT_KINDS = ("hip", "knee", "ankle")   # the order of reward.imitation_pos_weights
 IMITATION_PANELS = tuple((f"kernel/{j}", f"{j} position imitation term / its weight (1 = on the reference)")
                          for j in JOINT_KINDS) + (
     ("step/pitch_rad", "torso pitch, mean over steps (rad, + = leaning back)"), ("entropy", "policy entropy (nats)"))
@@ -177,7 +177,8 @@ def plot_comparison(run_dirs, labels, out, title=None, x="env_steps", panels=PAN
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("run_dirs", type=Path, nargs="+")
-    p.add_argument("--labels", nargs="+", help="one per run (several runs; default: the shortest path endings that differ)")
+    p.add_argument("--labels", nargs="+",
+                   help="one per run (several runs; default: the shortest path endings that differ)")
     p.add_argument("--out", type=Path, help="required with several runs")
     p.add_argument("--title")
     p.add_argument("--x", default="env_steps", choices=sorted(X_AXES), help="several runs: the x axis")
