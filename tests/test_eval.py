@@ -7,6 +7,7 @@ rollout each, tiny grids, short horizons.
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import math
 from concurrent.futures import ThreadPoolExecutor
@@ -274,6 +275,22 @@ def test_table1_pools_only_seeds_and_never_compares_a_quick_grid():
         "config1 [torso=world]": 2}
 
 
+def test_table1_pools_a_preset_recipe_with_the_variant_that_spells_it():
+    """config1 trained by a preset with environment overrides and the variant config1+... naming the same overrides
+    trained the same thing: seeds of one recipe (compared with the paper's row); another weight is another recipe."""
+    def res(name, seed, weight):
+        r = _fake_results(f"{name} [torso=world]", 0.01 * (seed + 1), 0.9)
+        r["_meta"]["train_config"] = {"name": name, "seed": seed, "network": {"kind": "mlp"},
+                                      "ppo": {"num_envs": 8192}, "env": {"reward": {"torso_pitch_weight": weight}}}
+        return r
+    variant = "config1+reward.torso_pitch_weight=0.5"
+    rows = R.table_rows({"s0": res("config1", 0, 0.5), "s1": res(variant, 1, 0.5), "s2": res(variant, 2, 0.5),
+                         "other": res(variant, 0, 0.25)})
+    means = [r for r in rows if r["kind"] == "ours (mean over seeds)"]
+    assert len(means) == 1 and means[0]["n"] == 3 and means[0]["paper_row"] == "Configuration 1"
+    assert means[0]["velocity_mse"] == pytest.approx(0.02)
+
+
 # ----------------------------------------------------------------------------------- CLI errors
 def test_eval_help_lists_the_everyday_flags_first_and_every_demo(capsys):
     import eval as eval_cli
@@ -392,6 +409,23 @@ def test_tiny_grid_every_cell_evaluated(evaluated):
     from mjx_biped.eval import suite
     back = suite.load_results(evaluated["root"] / "out")
     np.testing.assert_array_equal(back["noisy"]["arrays"]["trial_range_m"], n["trial_range_m"])
+
+
+def test_combine_rebuilds_table1_from_stored_results(evaluated, tmp_path, capsys):
+    """Stored results of one policy read twice (as from two eval.py runs) make two rows with unique labels and one
+    mean row; the stored values come back unchanged; a folder without results is named in the error."""
+    from mjx_biped.eval import combine, suite
+    stored = evaluated["root"] / "out"
+    assert combine.main([str(tmp_path / "t"), str(stored), str(stored)]) == 0
+    label = suite.load_results(stored)["_meta"]["policy"]
+    rows = list(csv.DictReader((tmp_path / "t" / "table1.csv").open()))
+    ours = [r for r in rows if r["kind"] == "ours"]
+    assert [r["row"] for r in ours] == [label, f"{label} #2"]
+    assert ours[0]["velocity_mse"] == ours[1]["velocity_mse"]
+    assert sum(r["kind"] == "ours (mean over seeds)" for r in rows) == 1
+    assert (tmp_path / "t" / "report.html").is_file() and (tmp_path / "t" / "figures" / "velocity.png").is_file()
+    assert combine.main([str(tmp_path / "u"), str(tmp_path / "t" / "figures")]) == 1
+    assert "results.json" in capsys.readouterr().err
 
 
 def test_commands_reach_each_trial_and_slots_do_not_matter(evaluated):

@@ -80,23 +80,46 @@ _NOT_THE_RECIPE = ("seed", "checkpoint_every_updates", "keep_checkpoints", "log_
 
 
 def _recipe(train_config: dict) -> str:
-    return json.dumps({k: v for k, v in train_config.items() if k not in _NOT_THE_RECIPE}, sort_keys=True,
-                      default=str)
+    """What was trained, as a string. A config that records its environment, network and PPO settings describes the
+    training by them, so its name (a label: ``config1`` trained by a preset with environment overrides, or the
+    variant ``config1+...`` that spells the same overrides) is left out; a config without them keeps its name."""
+    drop = _NOT_THE_RECIPE + (("name",) if all(k in train_config for k in ("env", "network", "ppo")) else ())
+    return json.dumps({k: v for k, v in train_config.items() if k not in drop}, sort_keys=True, default=str)
 
 
-def seed_group_key(label: str, res: dict) -> tuple[str, str, str]:
-    """Policies with equal keys are seeds of one recipe on the same grids: (configuration group, training config
-    without ``_NOT_THE_RECIPE``, evaluation config). Table rows and figures aggregate over it."""
+def seed_group_key(res: dict) -> tuple[str, str]:
+    """Policies with equal keys are seeds of one recipe on the same grids: (training config without
+    ``_NOT_THE_RECIPE``, evaluation config). Table rows and figures aggregate over it."""
     meta = res.get("_meta", {})
-    return (meta.get("group", label), _recipe(meta.get("train_config", {})),
-            json.dumps(meta.get("eval_config", {}), sort_keys=True))
+    return _recipe(meta.get("train_config", {})), json.dumps(meta.get("eval_config", {}), sort_keys=True)
+
+
+def seed_groups(all_results: dict, demo: str | None = None) -> dict:
+    """{name: [(label, results), ...]} in insertion order, one entry per seed group (``seed_group_key``) of the
+    policies having ``demo`` (all policies if None). The name is the first member's configuration group, or its
+    label where that group name also names another recipe (two recipes are not two seeds)."""
+    by_key = {}
+    for label, res in all_results.items():
+        if demo is None or demo in res:
+            by_key.setdefault(seed_group_key(res), []).append((label, res))
+    def group_of(members):
+        label, res = members[0]
+        return res.get("_meta", {}).get("group", label)
+    n_keys_of_group = collections.Counter(group_of(m) for m in by_key.values())
+    out = {}
+    for members in by_key.values():
+        name = group_of(members)
+        if n_keys_of_group[name] > 1:
+            name = members[0][0] if len(members) == 1 else f"{name}, recipe of {members[0][0]}"
+        out[name] = members
+    return out
 
 
 def table_rows(all_results: dict) -> list[dict]:
     """Rows: ours (one per policy), a mean +- SD row per configuration evaluated with several seeds (policies
     whose training configs differ only in the seed, ``_NOT_THE_RECIPE``, evaluated on the same grids), the
     paper's. A row of a ``--quick`` evaluation is labelled so and never compared with the paper."""
-    rows, groups = [], {}
+    rows = []
     for label, res in all_results.items():
         meta = res.get("_meta", {})
         vals = row_values(res)
@@ -106,18 +129,20 @@ def table_rows(all_results: dict) -> list[dict]:
         rows.append({"row": label + (" (quick grid)" if quick else ""), "kind": "ours",
                      "configuration": meta.get("group", ""), "paper_row": "" if quick else
                      PAPER_ROW_OF.get(cfg_name, ""), "n": 1, **vals, **{k + "_sd": math.nan for k in vals}})
-        groups.setdefault(seed_group_key(label, res), []).append(("" if quick else cfg_name, vals))
-    for (g, *_), members in groups.items():
-        if len(members) < 2:
+    for g, group in seed_groups(all_results).items():
+        if len(group) < 2:
             continue
+        values = [row_values(res) for _, res in group]
+        names = [res.get("_meta", {}).get("train_config", {}).get("name") for _, res in group]
+        quick = bool(group[0][1].get("_meta", {}).get("eval_config", {}).get("quick", False))
+        paper_row = "" if quick else next((PAPER_ROW_OF[n] for n in names if n in PAPER_ROW_OF), "")
         agg = {}
         for key, *_ in ALL_COLUMNS:
-            v = np.array([m[1][key] for m in members], float)
+            v = np.array([m[key] for m in values], float)
             agg[key] = float(np.nanmean(v)) if np.isfinite(v).any() else math.nan
             agg[key + "_sd"] = float(np.nanstd(v, ddof=1)) if np.isfinite(v).sum() > 1 else math.nan
-        rows.append({"row": f"{g}: mean +- SD over {len(members)} seeds", "kind": "ours (mean over seeds)",
-                     "configuration": g, "paper_row": PAPER_ROW_OF.get(members[0][0], ""), "n": len(members),
-                     **agg})
+        rows.append({"row": f"{g}: mean +- SD over {len(group)} seeds", "kind": "ours (mean over seeds)",
+                     "configuration": g, "paper_row": paper_row, "n": len(group), **agg})
     for name, vals in PAPER_TABLE1.items():
         rows.append({"row": f"paper: {name}", "kind": "paper (published)", "configuration": name,
                      "paper_row": name, "n": "", **{c[0]: math.nan for c in ALL_COLUMNS},
@@ -253,23 +278,11 @@ def _plt():
 
 
 def _groups(all_results, demo):
-    """{name: [results of its policies having ``demo``]} in insertion order, one entry per seed group
-    (``seed_group_key``). The name is the configuration group, or the policy's label where that group holds
-    policies of different recipes (two recipes are not two seeds), or the label alone for a single policy."""
+    """{name: [results of its policies having ``demo``]}: ``seed_groups``, or the label alone for a single
+    policy."""
     if len(all_results) == 1:
         return {label: [res] for label, res in all_results.items() if demo in res}
-    by_key = {}
-    for label, res in all_results.items():
-        if demo in res:
-            by_key.setdefault(seed_group_key(label, res), []).append((label, res))
-    n_keys_of_group = collections.Counter(group for group, *_ in by_key)
-    out = {}
-    for (group, *_), members in by_key.items():
-        name = group
-        if n_keys_of_group[group] > 1:
-            name = members[0][0] if len(members) == 1 else f"{group}, recipe of {members[0][0]}"
-        out[name] = [res for _, res in members]
-    return out
+    return {name: [res for _, res in members] for name, members in seed_groups(all_results, demo).items()}
 
 
 def _label(group, members):
