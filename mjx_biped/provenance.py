@@ -5,6 +5,7 @@ from __future__ import annotations
 import datetime
 import importlib.metadata
 import json
+import os
 import platform
 import subprocess
 import sys
@@ -33,6 +34,19 @@ def git_commit() -> str | None:
         return None
 
 
+def host_cpu() -> dict:
+    """The host's CPU model (``/proc/cpuinfo``; None where it cannot be read) and the cores this process may use:
+    compilation and the host side of a run scale with them, so timings record them."""
+    model = None
+    try:
+        with open("/proc/cpuinfo") as f:
+            model = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), None)
+    except OSError:
+        pass
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return {"model": model, "cores_available": cores}
+
+
 def run_info() -> dict:
     import jax
     return {
@@ -41,6 +55,8 @@ def run_info() -> dict:
         "python": platform.python_version(),
         "platform": platform.platform(),
         "devices": [str(d) for d in jax.devices()],
+        "device_kinds": sorted({d.device_kind for d in jax.devices()}),
+        "host_cpu": host_cpu(),
         "compilation_cache_dir": jax.config.jax_compilation_cache_dir,   # None: everything compiled afresh
         "git_commit": git_commit(),
         "versions": package_versions(),

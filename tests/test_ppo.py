@@ -501,6 +501,7 @@ def test_lstm_config_trains_and_checkpoints(tmp_path):
     np.testing.assert_allclose(np.asarray(a_exported), np.asarray(a_loaded), atol=0)
     run = json.loads((tmp_path / "run" / "run.json").read_text())
     assert run["seed"] == 0 and "jax" in run["versions"] and run["devices"] and run["config"]["name"] == "config2"
+    assert run["device_kinds"] == ["cpu"] and run["host_cpu"]["cores_available"] >= 1   # timings name the host
     assert list((tmp_path / "run" / "tb").glob("events.out.tfevents.*"))
 
 
