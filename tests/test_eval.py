@@ -420,7 +420,7 @@ def test_combine_rebuilds_table1_from_stored_results(evaluated, tmp_path, capsys
     label = suite.load_results(stored)["_meta"]["policy"]
     rows = list(csv.DictReader((tmp_path / "t" / "table1.csv").open()))
     ours = [r for r in rows if r["kind"] == "ours"]
-    assert [r["row"] for r in ours] == [label, f"{label} #2"]
+    assert [r["row"] for r in ours] == [f"{label} (quick grid)", f"{label} #2 (quick grid)"]
     assert ours[0]["velocity_mse"] == ours[1]["velocity_mse"]
     assert sum(r["kind"] == "ours (mean over seeds)" for r in rows) == 1
     assert (tmp_path / "t" / "report.html").is_file() and (tmp_path / "t" / "figures" / "velocity.png").is_file()
