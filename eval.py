@@ -156,7 +156,7 @@ def main(argv=None) -> int:
         except (FileNotFoundError, ValueError) as e:
             print(f"error: {e}", file=sys.stderr)
             return 1
-    labels = _unique([p.label for p in policies])
+    labels = suite.unique_labels([p.label for p in policies])
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -204,14 +204,6 @@ def main(argv=None) -> int:
     page = html_report.write(out)
     print(f"wrote {page}: Table 1, figures and videos on one page (open it in a browser)")
     return 0
-
-
-def _unique(labels):
-    seen, out = {}, []
-    for l in labels:
-        seen[l] = seen.get(l, 0) + 1
-        out.append(l if seen[l] == 1 else f"{l} #{seen[l]}")
-    return out
 
 
 def _relabel(pol, label):

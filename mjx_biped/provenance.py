@@ -49,13 +49,14 @@ def host_cpu() -> dict:
 
 def run_info() -> dict:
     import jax
+    devices = jax.devices()
     return {
         "time_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "argv": sys.argv,
         "python": platform.python_version(),
         "platform": platform.platform(),
-        "devices": [str(d) for d in jax.devices()],
-        "device_kinds": sorted({d.device_kind for d in jax.devices()}),
+        "devices": [str(d) for d in devices],
+        "device_kinds": sorted({d.device_kind for d in devices}),
         "host_cpu": host_cpu(),
         "compilation_cache_dir": jax.config.jax_compilation_cache_dir,   # None: everything compiled afresh
         "git_commit": git_commit(),

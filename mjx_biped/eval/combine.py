@@ -32,17 +32,10 @@ def policy_dirs(path: Path) -> list[Path]:
 
 def load_all(paths) -> dict:
     """{label: results} of every policy under ``paths``, labels as stored, made unique with ``#2``, ``#3``."""
-    out = {}
-    for path in paths:
-        for d in policy_dirs(path):
-            res = suite.load_results(d)
-            label = res["_meta"].get("policy", d.name)
-            n, unique = 1, label
-            while unique in out:
-                n += 1
-                unique = f"{label} #{n}"
-            out[unique] = res
-    return out
+    dirs = [d for path in paths for d in policy_dirs(path)]
+    found = [suite.load_results(d) for d in dirs]
+    labels = suite.unique_labels([res["_meta"].get("policy", d.name) for d, res in zip(dirs, found)])
+    return dict(zip(labels, found))
 
 
 def main(argv=None) -> int:

@@ -96,6 +96,16 @@ def slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("_") or "policy"
 
 
+def unique_labels(labels) -> list[str]:
+    """``labels`` with the k-th repeat of a label named ``label #k`` (k >= 2): table rows and output folders
+    need one name per policy."""
+    seen, out = {}, []
+    for label in labels:
+        seen[label] = seen.get(label, 0) + 1
+        out.append(label if seen[label] == 1 else f"{label} #{seen[label]}")
+    return out
+
+
 def env_config_for(policy, terrain: str, on, noisy_contact: str = "planes", solver: dict | None = None):
     """The evaluation environment of ``terrain`` for ``policy``, long enough and with enough command knots
     for every demo in ``on`` (the demos that run on it); ``solver``: EnvConfig paths of MJX's solver
