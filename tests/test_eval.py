@@ -428,6 +428,42 @@ def test_combine_rebuilds_table1_from_stored_results(evaluated, tmp_path, capsys
     assert "results.json" in capsys.readouterr().err
 
 
+def test_combine_merges_one_policy_evaluated_in_parts(evaluated, tmp_path):
+    """The stored results split as by two eval.py runs of one checkpoint - Table 1's demos in one folder, the
+    joints and walk demos in another - make one policy holding both parts' stored values (its Table-1 and
+    imitation columns in one row); a part of another policy (other fingerprint) and a part repeating a demo
+    stay apart."""
+    import json
+    import shutil
+    from mjx_biped.eval import combine, report, suite
+    stored = evaluated["root"] / "out"
+    whole = suite.load_results(stored)
+    assert whole["_meta"]["fingerprint"] == evaluated["pol"].fingerprint() == evaluated["src"].fingerprint()
+
+    def part(name, demos, fingerprint=None):
+        d = tmp_path / name
+        shutil.copytree(stored, d)
+        doc = json.loads((d / "results.json").read_text())
+        doc["demos"] = {k: v for k, v in doc["demos"].items() if k in demos}
+        doc["fingerprint"] = fingerprint or doc["fingerprint"]
+        (d / "results.json").write_text(json.dumps(doc))
+        return d
+
+    table, rest = part("gpu", D.TABLE_DEMOS), part("cpu", ("joints", "walk"))
+    (res,) = combine.load_all([rest, table]).values()
+    assert set(D.TABLE_DEMOS) | {"joints", "walk"} == {k for k in res if not k.startswith("_")}
+    assert [p["demos"] for p in res["_meta"]["merged_from"]] == [sorted(D.TABLE_DEMOS), ["joints", "walk"]]
+    assert res["_meta"]["eval_config"] == whole["_meta"]["eval_config"]
+    for k in set(D.TABLE_DEMOS) | {"joints", "walk"}:
+        np.testing.assert_equal(res[k]["scalars"], whole[k]["scalars"])
+        np.testing.assert_equal(res[k]["arrays"], whole[k]["arrays"])
+    np.testing.assert_equal(report.row_values(res), report.row_values(whole))
+    assert np.isfinite(report.row_values(res)["velocity_mse"]) and "walk_success" in res["walk"]["scalars"]
+    other = part("other", ("joints", "walk"), fingerprint="0" * 64)
+    assert len(combine.load_all([table, rest, other])) == 2
+    assert len(combine.load_all([table, rest, table])) == 2
+
+
 def test_commands_reach_each_trial_and_slots_do_not_matter(evaluated):
     """Through 2 refilled slots, the commanded-speed trace of every trial equals its grid value, and running
     every trial to the end (no early stop: another slot assignment) gives the same traces up to each fall."""

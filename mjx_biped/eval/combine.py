@@ -4,6 +4,10 @@
 it) or one policy's folder (its ``results.json`` and ``<demo>.npz``). The policies of all of them - from several
 ``eval.py`` runs, on different machines - go into one Table 1 (mean +- SD over the seeds of each recipe, as
 ``eval.py`` does), one set of figures and one HTML page in OUT. Nothing is re-run: the values are the stored ones.
+
+One policy evaluated in parts - Table 1 on a GPU, the walk test and joints on a CPU - is one row: results with the
+same ``fingerprint`` (a hash of the weights, ``Policy.fingerprint``) and no demo in common are merged, so its
+imitation columns stand beside its Table-1 values. Results stored before fingerprints were recorded stay apart.
 """
 from __future__ import annotations
 
@@ -12,6 +16,7 @@ import sys
 from pathlib import Path
 
 from mjx_biped import provenance
+from mjx_biped.eval import demos as demos_lib
 from mjx_biped.eval import html_report, report, suite
 
 
@@ -30,11 +35,55 @@ def policy_dirs(path: Path) -> list[Path]:
     return found
 
 
+def _demos(res: dict) -> set:
+    return {k for k in res if not k.startswith("_")}
+
+
+def _parts(res: dict) -> list[dict]:
+    """What each evaluation contributed to ``res``: its source, label, demos and settings."""
+    meta = res["_meta"]
+    return meta.get("merged_from") or [{"policy": meta.get("policy"), "source": meta.get("source"),
+                                        "demos": sorted(_demos(res)), "eval_config": meta.get("eval_config")}]
+
+
+def _merged(a: dict, b: dict) -> dict:
+    """``a`` and ``b`` (one policy, no demo in common) as one result. Its metadata is that of the part holding
+    Table 1's demos (else ``a``'s), so that seeds group by the Table-1 grid; ``merged_from`` lists the parts."""
+    has_table = lambda r: bool(_demos(r) & set(demos_lib.TABLE_DEMOS))
+    first, second = (b, a) if has_table(b) and not has_table(a) else (a, b)
+    meta = {**first["_meta"], "merged_from": _parts(first) + _parts(second)}
+    for key in ("timings_s", "grid_sizes"):
+        meta[key] = {**second["_meta"].get(key, {}), **first["_meta"].get(key, {})}
+    return {**{k: v for k, v in second.items() if k != "_meta"}, **{k: v for k, v in first.items() if k != "_meta"},
+            "_meta": meta}
+
+
+def merge_same_policy(found: list[dict]) -> list[dict]:
+    """``found`` with the results of one policy (equal fingerprints) and disjoint demos merged (``_merged``), in
+    the order each policy first appears; results without a fingerprint, or sharing a demo, stay apart."""
+    out, index_of = [], {}
+    for res in found:
+        fp = res["_meta"].get("fingerprint")
+        j = index_of.get(fp) if fp else None
+        if j is not None and not _demos(res) & _demos(out[j]):
+            out[j] = _merged(out[j], res)
+            continue
+        if fp and fp not in index_of:
+            index_of[fp] = len(out)
+        out.append(res)
+    return out
+
+
 def load_all(paths) -> dict:
-    """{label: results} of every policy under ``paths``, labels as stored, made unique with ``#2``, ``#3``."""
-    dirs = [d for path in paths for d in policy_dirs(path)]
-    found = [suite.load_results(d) for d in dirs]
-    labels = suite.unique_labels([res["_meta"].get("policy", d.name) for d, res in zip(dirs, found)])
+    """{label: results} of every policy under ``paths`` (one policy's parts merged: ``merge_same_policy``),
+    labels as stored, made unique with ``#2``, ``#3``."""
+    found = []
+    for d in (d for path in paths for d in policy_dirs(path)):
+        res = suite.load_results(d)
+        res["_meta"].setdefault("policy", d.name)
+        found.append(res)
+    found = merge_same_policy(found)
+    labels = suite.unique_labels([res["_meta"]["policy"] for res in found])
     return dict(zip(labels, found))
 
 

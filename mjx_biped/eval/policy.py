@@ -14,11 +14,13 @@ under ``assets/checkpoints/`` (or any directory): every sub-directory that is on
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 from pathlib import Path
 from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from mjx_biped import _quiet_warp  # noqa: F401  (before brax / mujoco.mjx: silences Warp's probe)
 from brax.training.acme import running_statistics, specs
 
@@ -49,6 +51,17 @@ class Policy:
     group: str
     source: str
     step: int | None = None
+
+    def fingerprint(self) -> str:
+        """sha256 over the parameters and the observation normaliser (dtype, shape and bytes of every leaf in
+        tree order): the same for the same weights wherever and from whichever copy they were loaded, so that
+        results of one policy stored by several evaluations can be matched (``mjx_biped.eval.combine``)."""
+        h = hashlib.sha256()
+        for leaf in jax.tree.leaves((self.params, self.normalizer)):
+            a = np.ascontiguousarray(np.asarray(leaf))
+            h.update(f"{a.dtype.str}{a.shape}".encode())
+            h.update(a.tobytes())
+        return h.hexdigest()
 
     @property
     def env_overrides(self) -> dict:

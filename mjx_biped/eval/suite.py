@@ -252,7 +252,8 @@ class Evaluator:
         cfg = self.config.resolved()
         P = len(policies)
         pools = plan(self.demos, cfg.merge_table)
-        metas = [{"policy": p.label, "group": p.group, "source": p.source, "train_config": p.config.to_dict(),
+        metas = [{"policy": p.label, "group": p.group, "source": p.source, "fingerprint": p.fingerprint(),
+                  "train_config": p.config.to_dict(),
                   "timings_s": {}, "grid_sizes": {}, "pools": {}, "env_configs": {}, "eval_config": cfg.to_dict(),
                   "evaluated_with": [q.label for q in policies]} for p in policies]
         results = [{} for _ in policies]
