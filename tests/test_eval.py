@@ -184,6 +184,27 @@ def test_full_grids_have_the_paper_sizes():
     assert D.make_demos(("velocity",), trials=2)[0].shape == (41, 2)
 
 
+def test_noisy_success_at_the_commands_that_reach_the_goal_in_time():
+    """Hand-made traces: every trial walks exactly its command and never falls, so it reaches 10 m within 20 s
+    where the command is at least 0.5 m/s (0.6 ... 2.0 m/s: 8 of the 10 speeds) and nowhere else; one trial
+    in each 1.0 m/s cell of NP1 falls at once. The paper's success counts the slow columns; the extra score
+    is over the reachable commands only."""
+    (d,) = D.make_demos(("noisy",), trials=1)
+    n = d.n_steps(DT)
+    speed = d.cell_values()["speed_mps"]
+    x = speed[:, None] * DT * np.arange(n + 1)[None, :]
+    term = np.zeros_like(x, dtype=bool)
+    plane = np.repeat(np.arange(2), d.size // 2)
+    falls = (plane == 1) & np.isclose(speed, 1.0)
+    term[falls, 1:] = True
+    out = d.summarise({"x_m": x, "terminated": term}, DT)
+    sc, ar = out["scalars"], out["arrays"]
+    assert sc["success_NP0"] == pytest.approx(8 / 10) and sc["success_NP0_cmd_reaches_goal"] == pytest.approx(1.0)
+    assert sc["success_NP1"] == pytest.approx(7 / 10) and sc["success_NP1_cmd_reaches_goal"] == pytest.approx(7 / 8)
+    np.testing.assert_allclose(ar["success_vs_speed_NP0"], [0, 0, 1, 1, 1, 1, 1, 1, 1, 1])
+    np.testing.assert_allclose(ar["success_vs_speed_NP1"], [0, 0, 1, 1, 0, 1, 1, 1, 1, 1])
+
+
 def test_every_cell_gets_its_own_reset_parameters():
     (d,) = D.make_demos(("noisy",))
     p = d.reset_params(n_knots=1)

@@ -177,11 +177,19 @@ def _noisy(demo: Demo, tr, dt, env=None):
     r = M.max_range(x, term, n, M.RANGE_CAP_M).reshape(demo.shape)
     cell_range = r.max(axis=-1)                                            # [plane, gamma, amp, speed]
     planes = list(demo.axis("plane"))
+    speed = np.asarray(demo.axis("speed_mps"))
+    # not in the paper: the goal is 10 m in 20 s, so a policy that walks at its command cannot succeed below
+    # 0.5 m/s, and only one that walks faster than commanded scores there; success over the commands that reach
+    # the goal in time separates rough-ground robustness from overshooting slow commands
+    reachable = speed * demo.duration_s >= M.GOAL_M
     scalars, arrays = {}, {"trial_success": s, "trial_range_m": r, "cell_range_m": cell_range,
                            "amplitude_m": demo.axis("amplitude_m"), "resolution_m": demo.axis("resolution_m"),
-                           "speed_mps": demo.axis("speed_mps")}
+                           "speed_mps": speed}
     for i, p in enumerate(planes):
         scalars[f"success_{p}"] = float(s[i].mean())
+        scalars[f"success_{p}_cmd_reaches_goal"] = (float(s[i][:, :, reachable].mean())
+                                                      if reachable.any() else float("nan"))
+        arrays[f"success_vs_speed_{p}"] = s[i].mean(axis=(0, 1, 3))
         scalars[f"range_{p}"] = float(cell_range[i].mean())
         arrays[f"range_vs_amplitude_{p}"] = cell_range[i].mean(axis=(0, 2))
         arrays[f"range_vs_amplitude_resolution_{p}"] = cell_range[i].mean(axis=2)

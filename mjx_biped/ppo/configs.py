@@ -218,9 +218,10 @@ SIZE_PRESET_RUN = {"gpu": dict(checkpoint_every_updates=25), "gpu-paper": dict(c
 # ``gpu-human`` departs from the paper's imitation weights (hip, knee, ankle 0.75 / 0.75 / 0.25) and adds the
 # torso-upright term (not in the paper). At the paper's weights the 2-step-unroll recipes missed the walk
 # test's imitation limits in 4 of 4 seeds (the ankle in 3); ankle 0.5 alone passed 2 of 3 seeds and hip / knee
-# 1.25 with it 2 of 3, the failures leaning back (torso 5.2 and 9.3 deg); with the torso term 0.5 as well, 2 of
-# 2 seeds pass (torso 1.2 / 2.4 deg).
-SIZE_PRESET_ENV = {"gpu-human": {"reward.imitation_pos_weights": [1.25, 1.25, 0.5], "reward.torso_pitch_weight": 0.5}}
+# 1.25 with it 2 of 3, the failures leaning back (torso 5.2 and 9.3 deg). The torso term keeps the trunk up:
+# at 0.5 it passed 4 of 7 seeds (three by the ankle), at 0.25 5 of 6 with a Table 1 at least level on every
+# column (docs/training/README.md).
+SIZE_PRESET_ENV = {"gpu-human": {"reward.imitation_pos_weights": [1.25, 1.25, 0.5], "reward.torso_pitch_weight": 0.25}}
 
 
 def parse_env_override(item: str) -> tuple[str, Any]:
