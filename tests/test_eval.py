@@ -423,10 +423,10 @@ def test_tiny_grid_every_cell_evaluated(evaluated):
     md, _ = R.write_table1({"tiny": res}, out)
     assert "| tiny | 0.000 |" in md.read_text()
     figs = R.write_figures({"tiny": res}, out / "figures")
-    assert len(figs) == 8 and all(f.stat().st_size > 0 for f in figs)
+    assert len(figs) == 9 and all(f.stat().st_size > 0 for f in figs)
     from mjx_biped.eval import html_report
     page = html_report.write(out).read_text()
-    assert page.count('<img alt="figures/') == 8 and "| tiny |" not in page and "<td>tiny</td>" in page
+    assert page.count('<img alt="figures/') == 9 and "| tiny |" not in page and "<td>tiny</td>" in page
     from mjx_biped.eval import suite
     back = suite.load_results(evaluated["root"] / "out")
     np.testing.assert_array_equal(back["noisy"]["arrays"]["trial_range_m"], n["trial_range_m"])

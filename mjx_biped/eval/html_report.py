@@ -29,6 +29,7 @@ FIGURE_CAPTIONS = {
     "walk.png": "Walk test: distance and speed error per commanded speed.",
     "noisy_range_NP0.png": "Noisy plane NP0: average maximum range against amplitude.",
     "noisy_range_NP1.png": "Noisy plane NP1: average maximum range against amplitude.",
+    "noisy_speed.png": "Noisy planes: success against commanded speed (shaded: too slow to reach 10 m in 20 s).",
     "noisy_planes.png": "The noisy-plane terrain profiles.",
 }
 

@@ -8,7 +8,8 @@ them). A value is blank when its demo was not run.
 
 Figures: ``velocity.png`` (realised vs commanded speed, y = x and the +-10 % band), ``rotation.png`` (success
 vs ramp angle), ``noisy_range_NP0.png`` / ``noisy_range_NP1.png`` (average maximum range vs amplitude; one
-panel per resolution beside the average), ``noisy_planes.png`` (the terrain profiles), ``tracking.png``
+panel per resolution beside the average), ``noisy_speed.png`` (success vs commanded speed, NP0 and NP1),
+``noisy_planes.png`` (the terrain profiles), ``tracking.png``
 (desired vs actual speed), ``joints.png`` (joint angles vs gait phase at 1.2 m/s against the gait data and
 the generator's reference; mean +- SD over seeds where a configuration has several checkpoints, otherwise
 over the cycles of the trials).
@@ -378,6 +379,40 @@ def fig_noisy_range(all_results, plane, path):
     _save(fig, path, dpi=110)
 
 
+def fig_noisy_speed(all_results, path):
+    """Noisy-plane success against the commanded speed, one panel per plane, from the per-trial successes
+    (stored results of any date have them). Shaded: commands too slow to cover the goal within the time limit,
+    where only a policy walking faster than commanded can succeed."""
+    plt = _plt()
+    groups = _groups(all_results, "noisy")
+    if not groups:
+        return
+    first = next(iter(groups.values()))[0]["noisy"]["arrays"]
+    planes = [str(p) for p in first["planes"]]
+    slowest = M.GOAL_M / M.TIME_LIMIT_S
+    fig, axes = plt.subplots(1, len(planes), figsize=(5.2 * len(planes), 3.8), sharey=True, squeeze=False)
+    for group, members in groups.items():
+        a = [m["noisy"]["arrays"] for m in members]
+        speed = a[0]["speed_mps"]
+        per = np.stack([x["trial_success"].mean(axis=(1, 2, 4)) for x in a])     # [S, plane, speed]
+        for i, ax in enumerate(axes[0]):
+            line, = ax.plot(speed, per[:, i].mean(0), "o-", ms=3, label=_label(group, members))
+            if len(a) > 1:
+                ax.fill_between(speed, per[:, i].mean(0) - per[:, i].std(0), per[:, i].mean(0) + per[:, i].std(0),
+                                color=line.get_color(), alpha=0.2)
+    for ax, plane in zip(axes[0], planes):
+        ax.axvspan(0, slowest, color="gray", alpha=0.15,
+                   label=f"command < {slowest:g} m/s: {M.GOAL_M:g} m not reachable in {M.TIME_LIMIT_S:g} s")
+        ax.set_xlim(0, None)
+        ax.set_ylim(-0.05, 1.05)
+        ax.set_title(f"{plane}: success over resolutions, amplitudes and trials")
+        ax.set_xlabel("commanded speed (m/s)")
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("success rate")
+    axes[0][0].legend(fontsize=6)
+    _save(fig, path, dpi=110)
+
+
 def fig_noisy_planes(path, amplitude_m=0.10):
     from mjx_biped import terrain as T
     plt = _plt()
@@ -509,6 +544,8 @@ def write_figures(all_results: dict, out_dir) -> list[Path]:
         for plane in ("NP0", "NP1"):
             fig_noisy_range(all_results, plane, out_dir / f"noisy_range_{plane}.png")
             made.append(out_dir / f"noisy_range_{plane}.png")
+        fig_noisy_speed(all_results, out_dir / "noisy_speed.png")
+        made.append(out_dir / "noisy_speed.png")
         fig_noisy_planes(out_dir / "noisy_planes.png")
         made.append(out_dir / "noisy_planes.png")
     return made
