@@ -395,11 +395,11 @@ def fig_noisy_speed(all_results, path):
         a = [m["noisy"]["arrays"] for m in members]
         speed = a[0]["speed_mps"]
         per = np.stack([x["trial_success"].mean(axis=(1, 2, 4)) for x in a])     # [S, plane, speed]
+        mean, sd = per.mean(0), per.std(0)
         for i, ax in enumerate(axes[0]):
-            line, = ax.plot(speed, per[:, i].mean(0), "o-", ms=3, label=_label(group, members))
+            line, = ax.plot(speed, mean[i], "o-", ms=3, label=_label(group, members))
             if len(a) > 1:
-                ax.fill_between(speed, per[:, i].mean(0) - per[:, i].std(0), per[:, i].mean(0) + per[:, i].std(0),
-                                color=line.get_color(), alpha=0.2)
+                ax.fill_between(speed, mean[i] - sd[i], mean[i] + sd[i], color=line.get_color(), alpha=0.2)
     for ax, plane in zip(axes[0], planes):
         ax.axvspan(0, slowest, color="gray", alpha=0.15,
                    label=f"command < {slowest:g} m/s: {M.GOAL_M:g} m not reachable in {M.TIME_LIMIT_S:g} s")
