@@ -96,6 +96,10 @@ def test_goal_success():
     term = np.stack([term_at(T), term_at(T, 900), term_at(T), term_at(T, 1300)])
     np.testing.assert_array_equal(M.goal_success(x, term, T), [True, False, False, True])
     np.testing.assert_array_equal(M.goal_success(x, term, 1200), [True, False, False, False])
+    # of the failures only 2 fell (4 falls after its goal; with the limit at 12 s it times out standing)
+    np.testing.assert_array_equal(M.fell_before_goal(x, term, T), [False, True, False, False])
+    np.testing.assert_array_equal(M.fell_before_goal(x, term, 1200), [False, True, False, False])
+    np.testing.assert_array_equal(M.fell_before_goal(x, term, 800), [False, False, False, False])
     np.testing.assert_array_equal(M.done_for_goal(x, term), [True, True, False, True])
     # the early-stop test on a segment (start position prepended) sees the goal and the fall
     assert M.done_for_goal(np.array([[3.0, 8.0, 13.5]]), np.zeros((1, 3)))[0]
@@ -188,7 +192,8 @@ def test_noisy_success_at_the_commands_that_reach_the_goal_in_time():
     """Hand-made traces: every trial walks exactly its command and never falls, so it reaches 10 m within 20 s
     where the command is at least 0.5 m/s (0.6 ... 2.0 m/s: 8 of the 10 speeds) and nowhere else; one trial
     in each 1.0 m/s cell of NP1 falls at once. The paper's success counts the slow columns; the extra score
-    is over the reachable commands only."""
+    is over the reachable commands only. The slow columns' failures ran out of time; only the falls count as
+    fell."""
     (d,) = D.make_demos(("noisy",), trials=1)
     n = d.n_steps(DT)
     speed = d.cell_values()["speed_mps"]
@@ -203,6 +208,10 @@ def test_noisy_success_at_the_commands_that_reach_the_goal_in_time():
     assert sc["success_NP1"] == pytest.approx(7 / 10) and sc["success_NP1_cmd_reaches_goal"] == pytest.approx(7 / 8)
     np.testing.assert_allclose(ar["success_vs_speed_NP0"], [0, 0, 1, 1, 1, 1, 1, 1, 1, 1])
     np.testing.assert_allclose(ar["success_vs_speed_NP1"], [0, 0, 1, 1, 0, 1, 1, 1, 1, 1])
+    np.testing.assert_array_equal(ar["trial_fell"], falls.reshape(d.shape))
+    np.testing.assert_allclose(ar["fell_vs_speed_NP0"], np.zeros(10))
+    np.testing.assert_allclose(ar["fell_vs_speed_NP1"], [0, 0, 0, 0, 1, 0, 0, 0, 0, 0])
+    assert not np.any(ar["trial_fell"] & ar["trial_success"])
 
 
 def test_every_cell_gets_its_own_reset_parameters():

@@ -174,6 +174,7 @@ def _noisy(demo: Demo, tr, dt, env=None):
     n = demo.n_steps(dt)
     x, term = tr["x_m"], tr["terminated"]
     s = M.goal_success(x, term, n, M.GOAL_M).reshape(demo.shape)
+    fell = M.fell_before_goal(x, term, n, M.GOAL_M).reshape(demo.shape)   # failures that are falls, not timeouts
     r = M.max_range(x, term, n, M.RANGE_CAP_M).reshape(demo.shape)
     cell_range = r.max(axis=-1)                                            # [plane, gamma, amp, speed]
     planes = list(demo.axis("plane"))
@@ -182,7 +183,7 @@ def _noisy(demo: Demo, tr, dt, env=None):
     # 0.5 m/s, and only one that walks faster than commanded scores there; success over the commands that reach
     # the goal in time separates rough-ground robustness from overshooting slow commands
     reachable = speed * demo.duration_s >= M.GOAL_M
-    scalars, arrays = {}, {"trial_success": s, "trial_range_m": r, "cell_range_m": cell_range,
+    scalars, arrays = {}, {"trial_success": s, "trial_fell": fell, "trial_range_m": r, "cell_range_m": cell_range,
                            "amplitude_m": demo.axis("amplitude_m"), "resolution_m": demo.axis("resolution_m"),
                            "speed_mps": speed}
     for i, p in enumerate(planes):
@@ -190,6 +191,7 @@ def _noisy(demo: Demo, tr, dt, env=None):
         scalars[f"success_{p}_cmd_reaches_goal"] = (float(s[i][:, :, reachable].mean())
                                                       if reachable.any() else float("nan"))
         arrays[f"success_vs_speed_{p}"] = s[i].mean(axis=(0, 1, 3))
+        arrays[f"fell_vs_speed_{p}"] = fell[i].mean(axis=(0, 1, 3))
         scalars[f"range_{p}"] = float(cell_range[i].mean())
         arrays[f"range_vs_amplitude_{p}"] = cell_range[i].mean(axis=(0, 2))
         arrays[f"range_vs_amplitude_resolution_{p}"] = cell_range[i].mean(axis=2)

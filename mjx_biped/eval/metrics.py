@@ -206,6 +206,15 @@ def goal_success(x_m, terminated, n_steps, goal_m=GOAL_M) -> np.ndarray:
     return (g <= n) & (g < fall_step(term))
 
 
+def fell_before_goal(x_m, terminated, n_steps, goal_m=GOAL_M) -> np.ndarray:
+    """Fell within ``n_steps`` and not after reaching ``goal_m``: the failures of ``goal_success`` that are falls;
+    its other failures ran out of time standing. ``[N]`` bool."""
+    x, term = _traces(x_m, terminated, names=["x_m", "terminated"])
+    n = _steps(n_steps, x.shape[1] - 1)
+    f = fall_step(term)
+    return (f <= n) & (f <= goal_step(x, goal_m))
+
+
 def done_for_goal(x_m, terminated, goal_m=GOAL_M) -> np.ndarray:
     """True where nothing later can change the goal metrics: fallen or goal reached (early-stop test)."""
     x, term = _traces(x_m, terminated, names=["x_m", "terminated"])
