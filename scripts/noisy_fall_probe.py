@@ -8,7 +8,12 @@ per-sphere ground planes) at each commanded speed, ``--trials`` episodes each (d
 per policy: the fraction that fell before 10 m; per fall, which termination criterion fired (|pitch| above its
 limit, torso too low or too high above the terrain under it; ``mjx_biped.env.rewards.terminated``) and where;
 and, over the steps before the falls and over all steps, the mean stance-knee angle and torso pitch (deg; knee
-flexion -, pitch + = leaning back), to set the falls beside the gait. A diagnostic, not a test.
+flexion -, pitch + = leaning back), to set the falls beside the gait; and, per commanded speed, the swing foot's
+lift: the lowest contact sphere of the higher foot above that of the lower foot (cm; with ``--amplitude-m 0`` the
+noisy plane is the flat floor, so this is the gait's foot clearance), its 95th percentile over the steps after
+``--warmup-s`` and before any fall (the peak of a swing) and its median over the steps where it exceeds 1 cm
+(mid-swing), beside the same measures of the reference gait itself (its joint angles over one cycle with the torso
+upright, forward kinematics in MuJoCo C). A diagnostic, not a test.
 """
 
 from __future__ import annotations
@@ -29,7 +34,8 @@ KNEES = (2, 5)          # right / left knee among the seven joints of model.JOIN
 
 
 def rollout(policy, env, speeds, terrain_id, amplitude_m, n_steps, seed=0):
-    """Per step [n_steps, B]: x, height, pitch, terminated, knee angles [.., 2], foot forces [.., 2]."""
+    """Per step [n_steps, B]: x, height, pitch, terminated, knee angles [.., 2], foot forces [.., 2], each foot's
+    lowest contact-sphere height [.., 2] (m, world z)."""
     B = len(speeds)
     keys = jax.random.split(jax.random.PRNGKey(seed), B)
     state = jax.vmap(lambda k, s: env.reset(k, speed_mps=s, terrain_id=terrain_id,
@@ -45,11 +51,37 @@ def rollout(policy, env, speeds, terrain_id, amplitude_m, n_steps, seed=0):
             nst = rollout_lib.tree_where(st.done, st, nst)            # a finished trial stays as it ended
             q = nst.pipeline_state.qpos[:, model_lib.QPOS_JOINTS]
             m = nst.metrics
+            sphere_z = nst.pipeline_state.geom_xpos[:, env.index.foot_geoms, 2]      # [B, 2 feet, 4 spheres]
             out = (m["x_m"], m["height_m"], m["pitch_rad"], m["terminated"], q[:, list(KNEES)],
-                   jnp.stack([m["force_right_n"], m["force_left_n"]], -1))
+                   jnp.stack([m["force_right_n"], m["force_left_n"]], -1), sphere_z.min(-1))
             return (nst, c), out
         return jax.lax.scan(body, (state, carry), None, length=n_steps)[1]
     return [np.asarray(x) for x in run(state, policy.nets.initial_carry(B))]
+
+
+def lift_summary(lift_cm) -> str:
+    """Peak (95th percentile) / mid-swing (median where above 1 cm) of a swing-foot lift series (cm)."""
+    v = np.asarray(lift_cm).ravel()
+    swing = v[v > 1.0]
+    return (f"{np.percentile(v, 95) if v.size else float('nan'):.1f} / "
+            f"{np.median(swing) if swing.size else float('nan'):.1f}")
+
+
+def reference_lift_cm(env, speed_mps, n_phases=400):
+    """The swing-foot lift (cm) of the reference at ``speed_mps`` over one cycle: its six leg angles with the
+    torso upright, by forward kinematics in MuJoCo C. ``[n_phases]``."""
+    import mujoco
+    d = mujoco.MjData(env.mj_model)
+    legs = np.arange(model_lib.QPOS_JOINTS.start, model_lib.QPOS_JOINTS.stop)[model_lib.LEG_JOINTS]
+    out = []
+    for q6 in env.reference_angles(speed_mps, np.linspace(0.0, 1.0, n_phases, endpoint=False)):
+        d.qpos[:] = 0.0
+        d.qpos[1] = 1.5                       # clear of the floor: only the feet's relative height matters
+        d.qpos[legs] = q6
+        mujoco.mj_kinematics(env.mj_model, d)
+        z = d.geom_xpos[env.index.foot_geoms, 2].min(-1)
+        out.append(100 * abs(z[0] - z[1]))
+    return np.asarray(out)
 
 
 def main(argv=None):
@@ -61,6 +93,7 @@ def main(argv=None):
     ap.add_argument("--speeds-mps", type=float, nargs="+", default=[0.8, 1.2, 1.6])
     ap.add_argument("--trials", type=int, default=4)
     ap.add_argument("--duration-s", type=float, default=20.0)
+    ap.add_argument("--warmup-s", type=float, default=2.0)
     args = ap.parse_args(argv)
     speeds = np.repeat(np.asarray(args.speeds_mps, np.float32), args.trials)
     tid = terrain_lib.terrain_id(args.plane, args.resolution_m)
@@ -69,7 +102,7 @@ def main(argv=None):
         cfg = suite.demo_env_config(pol, "noisy")
         env = BipedEnv(cfg)
         n = int(round(args.duration_s / env.dt))
-        x, h, pitch, term, knee, force = rollout(pol, env, speeds, tid, args.amplitude_m, n)
+        x, h, pitch, term, knee, force, foot_z = rollout(pol, env, speeds, tid, args.amplitude_m, n)
         rc = cfg.reward
         lo, hi = rc.terminate_height_range_m
         fell_at = np.where(term.any(0), term.argmax(0), -1)
@@ -97,6 +130,12 @@ def main(argv=None):
               f" deg, pitch {np.degrees(pitch[before]).mean() if fell.any() else float('nan'):+.1f} deg")
         by_speed = [f"{s:.1f}: {fell[speeds == s].mean():.2f}" for s in args.speeds_mps]
         print(f"  fell by speed (m/s: fraction): {', '.join(by_speed)}")
+        lift_cm = 100 * np.abs(foot_z[..., 0] - foot_z[..., 1])                # [n, B]
+        counted = alive & (np.arange(n)[:, None] >= int(round(args.warmup_s / env.dt)))
+        lift = [f"{s:.1f}: {lift_summary(lift_cm[:, speeds == s][counted[:, speeds == s]])}" for s in args.speeds_mps]
+        ref = [f"{s:.1f}: {lift_summary(reference_lift_cm(env, s))}" for s in args.speeds_mps]
+        print(f"  swing-foot lift by speed (m/s: peak / mid-swing cm): {', '.join(lift)}; "
+              f"its reference: {', '.join(ref)}")
 
 
 if __name__ == "__main__":
