@@ -128,8 +128,10 @@ def main(argv=None):
               f"{np.degrees(pitch[alive]).mean():+.1f} deg (all steps alive); in the 0.5 s before a fall: stance knee "
               f"{np.nanmean(np.where(before[..., None] & stance, knee_deg, np.nan)) if fell.any() else float('nan'):+.1f}"
               f" deg, pitch {np.degrees(pitch[before]).mean() if fell.any() else float('nan'):+.1f} deg")
-        by_speed = [f"{s:.1f}: {fell[speeds == s].mean():.2f}" for s in args.speeds_mps]
-        print(f"  fell by speed (m/s: fraction): {', '.join(by_speed)}")
+        by_speed = [f"{s:.1f}: {fell[speeds == s].mean():.2f} / {reached[speeds == s].mean():.2f} / "
+                    f"{np.mean(x[-1, speeds == s] - x[0, speeds == s]) / (n * env.dt):.2f}" for s in args.speeds_mps]
+        print(f"  by speed (m/s: fell / reached 10 m / distance over the whole duration, m/s; a fallen trial stays "
+              f"where it fell): {', '.join(by_speed)}")
         lift_cm = 100 * np.abs(foot_z[..., 0] - foot_z[..., 1])                # [n, B]
         counted = alive & (np.arange(n)[:, None] >= int(round(args.warmup_s / env.dt)))
         lift = [f"{s:.1f}: {lift_summary(lift_cm[:, speeds == s][counted[:, speeds == s]])}" for s in args.speeds_mps]
