@@ -593,18 +593,22 @@ def test_auto_preset_is_the_imitating_recipe_on_a_gpu():
     assert preset == "gpu-human" and on_gpu == make_config("config1", preset="gpu-human")
     assert (on_gpu.ppo.num_envs, on_gpu.ppo.unroll_length, on_gpu.ppo.minibatch_size) == (8192, 2, 256)
     assert on_gpu.ppo.num_updates == 916
-    assert on_gpu.env_overrides == {"reward.imitation_pos_weights": [1.25, 1.25, 0.5], "reward.torso_pitch_weight": 0.25}
+    assert on_gpu.env_overrides == {"reward.imitation_pos_weights": [1.25, 1.25, 0.5], "reward.torso_pitch_weight": 0.25,
+                                    "reward.speed_weight": 1.0}
     from mjx_biped.ppo.population import env_config
     env = env_config(on_gpu)
     assert env.reward.imitation_pos_weights == (1.25, 1.25, 0.5) and env.reward.torso_pitch_weight == 0.25
+    assert env.reward.speed_weight == 1.0
     decay = make_config("decay05", preset="gpu-human").env_overrides      # the configuration's own stays
     assert decay["reward.imitation_decay_alpha"] == 0.5 and decay["reward.torso_pitch_weight"] == 0.25
     mine = make_config("config1+reward.torso_pitch_weight=0.0", preset="gpu-human",
                        env_overrides={"reward.imitation_pos_weights": [0.75, 0.75, 0.25]}).env_overrides
-    assert mine == {"reward.imitation_pos_weights": [0.75, 0.75, 0.25], "reward.torso_pitch_weight": 0.0}
+    assert mine == {"reward.imitation_pos_weights": [0.75, 0.75, 0.25], "reward.torso_pitch_weight": 0.0,
+                    "reward.speed_weight": 1.0}
     assert make_config("config1", preset="gpu-human", env="toy").env_overrides == {}
     for paper_preset in ("gpu-paper", "cpu", "cpu-smoke"):   # the paper's weights, no torso term
-        assert env_config(make_config("config1", preset=paper_preset)).reward.torso_pitch_weight == 0.0
+        paper_reward = env_config(make_config("config1", preset=paper_preset)).reward
+        assert paper_reward.torso_pitch_weight == 0.0 and paper_reward.speed_weight == 0.6
     on_cpu, preset = train_cli.build_config(args, "cpu")
     assert preset == "cpu-smoke" and on_cpu.ppo == make_config("config1", preset="cpu-smoke").ppo
     cpu = make_config("config1", preset="cpu").ppo
