@@ -6,9 +6,8 @@ initialisation), ppo_baseline (no imitation reward, references observed), noref 
 Size presets: gpu-human (15 M steps, 8192 envs x 2 steps, the paper's minibatch of 256, and imitation weights
 hip / knee / ankle 1.25 / 1.25 / 0.5 with a torso-upright term and the speed term 1.0: the GPU recipe that
 imitates), gpu-paper (the paper's weights, 8192 x 16: walks crouched), gpu (8192 x 20, minibatch 5120: faster,
-learns worse), cpu (6 M
-steps, 256 envs x 20, minibatch 256, the paper's weights: the shipped CPU policy, about an hour on 2 cores),
-cpu-smoke (a couple of minutes on a CPU); auto (default) picks gpu-human on a GPU and cpu-smoke otherwise.
+learns worse), cpu (6 M steps, 256 envs x 20, minibatch 256, the paper's weights: the shipped CPU policy, about
+an hour on 2 cores), cpu-smoke (a couple of minutes on a CPU); auto (default) picks gpu-human on a GPU and cpu-smoke otherwise.
 
 Every run directory gets config.json, run.json (config, seed, package versions, devices, git commit),
 metrics.csv, TensorBoard events under tb/, and orbax checkpoints under checkpoints/.
