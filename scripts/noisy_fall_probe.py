@@ -26,6 +26,7 @@ import numpy as np
 
 from mjx_biped import model as model_lib, terrain as terrain_lib
 from mjx_biped.env.biped import BipedEnv
+from mjx_biped.env.rewards import TERMINATION_CAUSES
 from mjx_biped.eval import policy as pol_lib, suite
 from mjx_biped.ppo import rollout as rollout_lib
 
@@ -34,8 +35,8 @@ KNEES = (2, 5)          # right / left knee among the seven joints of model.JOIN
 
 
 def rollout(policy, env, speeds, terrain_id, amplitude_m, n_steps, seed=0):
-    """Per step [n_steps, B]: x, height, pitch, terminated, knee angles [.., 2], foot forces [.., 2], each foot's
-    lowest contact-sphere height [.., 2] (m, world z)."""
+    """Per step [n_steps, B]: x, height, pitch, terminated, termination cause (``rewards.TERMINATION_CAUSES``),
+    knee angles [.., 2], foot forces [.., 2], each foot's lowest contact-sphere height [.., 2] (m, world z)."""
     B = len(speeds)
     keys = jax.random.split(jax.random.PRNGKey(seed), B)
     state = jax.vmap(lambda k, s: env.reset(k, speed_mps=s, terrain_id=terrain_id,
@@ -52,7 +53,8 @@ def rollout(policy, env, speeds, terrain_id, amplitude_m, n_steps, seed=0):
             q = nst.pipeline_state.qpos[:, model_lib.QPOS_JOINTS]
             m = nst.metrics
             sphere_z = nst.pipeline_state.geom_xpos[:, env.index.foot_geoms, 2]      # [B, 2 feet, 4 spheres]
-            out = (m["x_m"], m["height_m"], m["pitch_rad"], m["terminated"], q[:, list(KNEES)],
+            out = (m["x_m"], m["height_m"], m["pitch_rad"], m["terminated"], nst.info["termination_cause"],
+                   q[:, list(KNEES)],
                    jnp.stack([m["force_right_n"], m["force_left_n"]], -1), sphere_z.min(-1))
             return (nst, c), out
         return jax.lax.scan(body, (state, carry), None, length=n_steps)[1]
@@ -102,18 +104,14 @@ def main(argv=None):
         cfg = suite.demo_env_config(pol, "noisy")
         env = BipedEnv(cfg)
         n = int(round(args.duration_s / env.dt))
-        x, h, pitch, term, knee, force, foot_z = rollout(pol, env, speeds, tid, args.amplitude_m, n)
-        rc = cfg.reward
-        lo, hi = rc.terminate_height_range_m
+        x, _, pitch, term, cause, knee, force, foot_z = rollout(pol, env, speeds, tid, args.amplitude_m, n)
         fell_at = np.where(term.any(0), term.argmax(0), -1)
         reached = (x >= GOAL_M).any(0) & ((fell_at < 0) | (np.argmax(x >= GOAL_M, 0) < fell_at))
         print(f"{pol.label}: {args.plane} gamma {args.resolution_m} m, amplitude {100 * args.amplitude_m:.0f} cm, "
               f"{len(speeds)} trials")
-        causes = {"pitch": 0, "low": 0, "high": 0}
-        for i in np.flatnonzero((fell_at >= 0) & ~reached):
-            t = fell_at[i]
-            causes["pitch" if abs(pitch[t, i]) > rc.terminate_pitch_rad else "low" if h[t, i] < lo else "high"] += 1
         fell = (fell_at >= 0) & ~reached
+        codes = cause[fell_at[fell], np.flatnonzero(fell)]
+        causes = {c: int((codes == k).sum()) for k, c in enumerate(TERMINATION_CAUSES) if k > 0}
         print(f"  reached 10 m {reached.mean():.2f}; fell {fell.mean():.2f} ({causes}); "
               f"fall x mean {x[fell_at[fell], np.flatnonzero(fell)].mean() if fell.any() else float('nan'):.2f} m, "
               f"fall pitch mean {np.degrees(pitch[fell_at[fell], np.flatnonzero(fell)]).mean() if fell.any() else float('nan'):+.1f} deg")

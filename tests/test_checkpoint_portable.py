@@ -4,10 +4,14 @@ store their arrays with a ``cuda:0`` single-device sharding, which a CPU-only pr
 from __future__ import annotations
 
 import json
+import warnings
+from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from flax import struct
 
 from mjx_biped.ppo import checkpoint
 
@@ -45,3 +49,46 @@ def test_a_variant_directory_round_trips_and_a_bracketed_path_is_refused(tmp_pat
     with pytest.raises(ValueError, match=r"contains '\['.*cannot read back"):
         checkpoint.save(bad, 1, state, {})
     assert not bad.exists()
+
+
+def test_a_checkpoint_without_a_newer_field_still_resumes(tmp_path):
+    """A checkpoint written before a field joined the training state (here ``info["y"]``, as the environments'
+    ``info["termination_cause"]`` did) restores every array it has, takes the new one from the target with a
+    warning naming it; a shape that differs, or an array the target has no place for, is an error."""
+    class Opt(NamedTuple):
+        count: jax.Array
+        mu: dict
+
+    @struct.dataclass
+    class State:
+        a: jax.Array
+        info: dict
+        seq: tuple
+        opt: Opt
+        key: jax.Array
+        empty: jax.Array
+
+    def make(a, info, count=0):
+        return State(a=a, info=info, seq=(jnp.ones(1), 2 * jnp.ones((2, 2))),
+                     opt=Opt(jnp.int32(count), {"w": jnp.ones(4)}), key=jax.random.PRNGKey(count),
+                     empty=jnp.zeros((0, 3)))
+
+    old = make(jnp.arange(3.0), {"x": jnp.ones(2)}, count=5)
+    checkpoint.save(tmp_path / "ck", 1, old, {"k": 1})
+    back, config, step = checkpoint.restore(tmp_path / "ck", jax.tree.map(jnp.zeros_like, old))
+    assert step == 1 and config == {"k": 1}
+    for a, b in zip(jax.tree.leaves(back), jax.tree.leaves(old)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    newer = make(jnp.zeros(3), {"x": jnp.zeros(2), "y": jnp.full((), 7, jnp.int32)})
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        back, _, _ = checkpoint.restore(tmp_path / "ck", newer)
+    assert any("has no info.y" in str(w.message) for w in caught)
+    np.testing.assert_array_equal(back.a, [0.0, 1.0, 2.0])
+    np.testing.assert_array_equal(back.info["x"], [1.0, 1.0])
+    assert int(back.info["y"]) == 7 and int(back.opt.count) == 5
+    np.testing.assert_array_equal(back.key, old.key)
+    with pytest.raises(ValueError, match=r"a has shape \(3,\), the training state expects \(4,\)"):
+        checkpoint.restore(tmp_path / "ck", make(jnp.zeros(4), {"x": jnp.zeros(2)}))
+    with pytest.raises(ValueError, match="holds info.x, which the training state has no place for"):
+        checkpoint.restore(tmp_path / "ck", make(jnp.zeros(3), {}))

@@ -189,6 +189,18 @@ def test_imitation_terms_by_hand():
 def test_alive_and_termination_paper(height, pitch, alive, term):
     assert bool(R.terminated(jnp.float32(height), jnp.float32(pitch), CFG)) == term
     assert float(R.alive(jnp.float32(height), jnp.float32(pitch), CFG)) == pytest.approx(alive)
+    assert (int(R.termination_cause(jnp.float32(height), jnp.float32(pitch), jnp.bool_(True), CFG)) > 0) == term
+
+
+@pytest.mark.parametrize("height, pitch, finite, cause", [
+    (1.10, 0.0, True, "none"), (1.10, 0.91, True, "pitch"), (0.74, 0.0, True, "low"), (1.26, 0.0, True, "high"),
+    (0.74, -0.95, True, "pitch"),                      # two rules at once: the first of TERMINATION_CAUSES
+    (1.10, 0.0, False, "non-finite"), (0.5, 2.0, False, "non-finite"),
+])
+def test_termination_cause_names_the_rule(height, pitch, finite, cause):
+    """The paper's limits: |pitch| 0.9 rad, height 0.75-1.25 m."""
+    code = R.termination_cause(jnp.float32(height), jnp.float32(pitch), jnp.bool_(finite), CFG)
+    assert code.dtype == jnp.int32 and R.TERMINATION_CAUSES[int(code)] == cause
 
 
 @pytest.mark.parametrize("height, pitch, alive, term", [
@@ -328,6 +340,9 @@ def test_terminations_and_truncation(plane):
     s = s.replace(pipeline_state=s.pipeline_state.replace(qpos=qpos))
     s1 = step(s, jnp.zeros((N, 7)))
     np.testing.assert_array_equal(np.asarray(s1.metrics["terminated"][:4]), 1.0)
+    causes = [R.TERMINATION_CAUSES[c] for c in np.asarray(s1.info["termination_cause"])]
+    assert causes[:4] == ["pitch", "pitch", "high", "low"] and set(causes[4:]) == {"none"}
+    assert int(s.info["termination_cause"][0]) == 0                  # reset: nothing has ended
     np.testing.assert_array_equal(np.asarray(s1.done[:4]), 1.0)
     np.testing.assert_allclose(s1.metrics["reward/alive"][:4], -100.0)
     assert np.all(np.asarray(s1.metrics["terminated"][4:]) == 0) and np.all(np.asarray(s1.info["truncation"]) == 0)

@@ -202,7 +202,8 @@ def test_noisy_success_at_the_commands_that_reach_the_goal_in_time():
     plane = np.repeat(np.arange(2), d.size // 2)
     falls = (plane == 1) & np.isclose(speed, 1.0)
     term[falls, 1:] = True
-    out = d.summarise({"x_m": x, "terminated": term}, DT)
+    cause = np.where(term, 2, 0).astype(np.int32)                        # the falls: torso too low
+    out = d.summarise({"x_m": x, "terminated": term, "termination_cause": cause}, DT)
     sc, ar = out["scalars"], out["arrays"]
     assert sc["success_NP0"] == pytest.approx(8 / 10) and sc["success_NP0_cmd_reaches_goal"] == pytest.approx(1.0)
     assert sc["success_NP1"] == pytest.approx(7 / 10) and sc["success_NP1_cmd_reaches_goal"] == pytest.approx(7 / 8)
@@ -212,6 +213,21 @@ def test_noisy_success_at_the_commands_that_reach_the_goal_in_time():
     np.testing.assert_allclose(ar["fell_vs_speed_NP0"], np.zeros(10))
     np.testing.assert_allclose(ar["fell_vs_speed_NP1"], [0, 0, 0, 0, 1, 0, 0, 0, 0, 0])
     assert not np.any(ar["trial_fell"] & ar["trial_success"])
+    assert sc["fell_NP0"] == 0.0 and sc["fell_NP1"] == pytest.approx(falls.sum() / (d.size // 2))
+    np.testing.assert_array_equal(ar["trial_fall_cause"], np.where(falls, 2, 0).reshape(d.shape))
+    assert list(ar["fall_cause_names"]) == ["none", "pitch", "low", "high", "non-finite"]
+    np.testing.assert_array_equal(ar["fall_cause_counts_NP0"], [0, 0, 0, 0, 0])
+    np.testing.assert_array_equal(ar["fall_cause_counts_NP1"], [0, 0, falls.sum(), 0, 0])
+
+
+def test_fall_cause_is_read_at_the_fall_step():
+    """Three hand-made trials of 5 steps: falls at step 2 (pitch, cause code 1 from then on), at step 4 (the
+    code changes after the fall: only the fall step's counts), and none (0 even where the code is not 0)."""
+    term = np.array([[0, 0, 1, 1, 1, 1], [0, 0, 0, 0, 1, 1], [0, 0, 0, 0, 0, 0]], float)
+    cause = np.array([[0, 0, 1, 1, 1, 1], [0, 0, 0, 0, 3, 2], [0, 2, 2, 0, 0, 0]], np.int32)
+    np.testing.assert_array_equal(M.fall_cause(term, cause), [1, 3, 0])
+    with pytest.raises(ValueError, match="termination_cause has shape"):
+        M.fall_cause(term, cause[:, :4])
 
 
 def test_every_cell_gets_its_own_reset_parameters():
@@ -409,8 +425,11 @@ def test_tiny_grid_every_cell_evaluated(evaluated):
     assert n["trial_range_m"].shape == by["noisy"].shape
     assert np.all((n["trial_range_m"] >= 0) & (n["trial_range_m"] <= M.RANGE_CAP_M))
     assert 0.0 <= res["rotation"]["scalars"]["success_rotation"] <= 1.0
-    for k in ("success_NP0", "success_NP1", "range_NP0", "range_NP1"):
+    for k in ("success_NP0", "success_NP1", "range_NP0", "range_NP1", "fell_NP0", "fell_NP1"):
         assert math.isfinite(res["noisy"]["scalars"][k])
+    # the environment names a rule for every fall and for nothing else
+    np.testing.assert_array_equal(n["trial_fall_cause"] > 0, n["trial_fell"])
+    assert n["fall_cause_counts_NP0"].sum() + n["fall_cause_counts_NP1"].sum() == n["trial_fell"].sum()
     t = res["tracking"]["arrays"]
     assert t["speed_cmd_mps"].shape[1] == by["tracking"].n_steps(DT) + 1
     np.testing.assert_allclose(t["speed_cmd_mps"][0, 0], D.tracking_profile()[0], atol=1e-6)

@@ -24,7 +24,8 @@ environment's ``hfield_data``; see ``mjx_biped.terrain``).
 (control steps since reset), ``truncation`` (1.0 on the step that reaches the episode length without
 termination), ``time_s``, ``speed_cmd_mps``, ``speed_knots_mps``, ``ramp_rad``, ``terrain_id``,
 ``terrain_amplitude_m``, ``tau_nm`` (filtered torques of the last substep), ``action_prev``, ``q_prev``,
-``phase_start`` (the RSI phase drawn at reset), ``rng``. ``state.done`` = terminated or truncated (no auto-reset
+``phase_start`` (the RSI phase drawn at reset), ``rng``, ``termination_cause`` (why the step terminated: an
+index into ``rewards.TERMINATION_CAUSES``, 0 while running). ``state.done`` = terminated or truncated (no auto-reset
 here; the trainer resets, or Brax's ``AutoResetWrapper``: see ``_restart_info``).
 ``state.metrics``: ``reward/<term>`` for every term of ``rewards.TERMS``, ``x_m``, ``height_m``,
 ``speed_mps`` (finite difference), ``speed_cmd_mps``, ``pitch_rad``, ``terminated``, ``gait_phase``,
@@ -310,7 +311,7 @@ class BipedEnv(Env):
             "step": jnp.zeros((), jnp.int32),
             "speed_cmd_mps": v_cmd, "progress": jnp.asarray(0.0 if progress is None else progress, jnp.float32),
             "truncation": jnp.zeros(()), "tau_nm": jnp.zeros((nu,)), "action_prev": jnp.zeros((7,)),
-            "q_prev": q7,
+            "q_prev": q7, "termination_cause": jnp.zeros((), jnp.int32),
         })
         obs = self.observation(data.qpos, data.qvel, info, q7, q_ref_tuple)
         metrics = {f"reward/{k}": jnp.zeros(()) for k in rew.TERMS}
@@ -390,6 +391,7 @@ class BipedEnv(Env):
 
         finite = jnp.all(jnp.isfinite(qpos)) & jnp.all(jnp.isfinite(qvel))
         is_term = rew.terminated(height, pitch, cfg.reward) | ~finite
+        cause = rew.termination_cause(height, pitch, finite, cfg.reward)
         terms = rew.terms(q_ref - q7[1:], qd_ref - qd7[1:], height, pitch, force, count, clearance, speed, v_cmd,
                           tau, cfg.reward)
         reward = rew.total(terms, info["progress"], is_term, cfg.reward)
@@ -399,7 +401,7 @@ class BipedEnv(Env):
         truncation = (step_count >= cfg.episode_steps) & ~is_term
         action7 = jnp.zeros((7,)).at[self._actuated].set(action)
         info.update({"step": step_count, "truncation": truncation.astype(jnp.float32), "tau_nm": tau,
-                     "action_prev": action7, "q_prev": q_prev})
+                     "action_prev": action7, "q_prev": q_prev, "termination_cause": cause})
         obs = self.observation(qpos, qvel, info, q_prev, q_ref_tuple)
         obs = jnp.where(finite, obs, 0.0)
         metrics = dict(state.metrics)   # keys a wrapper added stay (Brax's EvalWrapper adds "reward")

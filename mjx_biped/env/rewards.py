@@ -55,6 +55,20 @@ def terminated(height_m, pitch_rad, cfg):
     return (jnp.abs(pitch_rad) > cfg.terminate_pitch_rad) | (height_m > hi) | (height_m < lo)
 
 
+# Why an episode ended early, as ``termination_cause`` codes (the index into this tuple): "high" is the torso
+# above the allowed height over the terrain directly under it, which on rough ground can be a trough under a
+# walker that did not fall; "non-finite" a state the physics could not integrate.
+TERMINATION_CAUSES = ("none", "pitch", "low", "high", "non-finite")
+
+
+def termination_cause(height_m, pitch_rad, finite, cfg):
+    """The first rule of ``TERMINATION_CAUSES`` that ends the episode (non-finite state, |pitch| over its
+    limit, torso too low, too high), 0 where ``terminated`` does not hold and the state is finite (int32)."""
+    lo, hi = cfg.terminate_height_range_m
+    return jnp.select([~finite, jnp.abs(pitch_rad) > cfg.terminate_pitch_rad, height_m < lo, height_m > hi],
+                      [4, 1, 2, 3], 0).astype(jnp.int32)
+
+
 def alive(height_m, pitch_rad, cfg):
     """+alive_reward inside the band, alive_band_penalty outside it; the termination reward when terminated
     and the preset puts it into the alive term ("alive_term")."""

@@ -37,6 +37,7 @@ from typing import Callable
 import numpy as np
 
 from mjx_biped import terrain as terrain_lib
+from mjx_biped.env import rewards
 from mjx_biped.eval import imitation
 from mjx_biped.eval import metrics as M
 
@@ -175,6 +176,8 @@ def _noisy(demo: Demo, tr, dt, env=None):
     x, term = tr["x_m"], tr["terminated"]
     s = M.goal_success(x, term, n, M.GOAL_M).reshape(demo.shape)
     fell = M.fell_before_goal(x, term, n, M.GOAL_M).reshape(demo.shape)   # failures that are falls, not timeouts
+    # which termination rule ended each fall (rewards.TERMINATION_CAUSES; 0 where the trial did not fall)
+    cause = np.where(fell, M.fall_cause(term, tr["termination_cause"]).reshape(demo.shape), 0)
     r = M.max_range(x, term, n, M.RANGE_CAP_M).reshape(demo.shape)
     cell_range = r.max(axis=-1)                                            # [plane, gamma, amp, speed]
     planes = list(demo.axis("plane"))
@@ -183,15 +186,18 @@ def _noisy(demo: Demo, tr, dt, env=None):
     # 0.5 m/s, and only one that walks faster than commanded scores there; success over the commands that reach
     # the goal in time separates rough-ground robustness from overshooting slow commands
     reachable = speed * demo.duration_s >= M.GOAL_M
-    scalars, arrays = {}, {"trial_success": s, "trial_fell": fell, "trial_range_m": r, "cell_range_m": cell_range,
-                           "amplitude_m": demo.axis("amplitude_m"), "resolution_m": demo.axis("resolution_m"),
-                           "speed_mps": speed}
+    scalars, arrays = {}, {"trial_success": s, "trial_fell": fell, "trial_fall_cause": cause,
+                           "fall_cause_names": np.asarray(rewards.TERMINATION_CAUSES), "trial_range_m": r,
+                           "cell_range_m": cell_range, "amplitude_m": demo.axis("amplitude_m"),
+                           "resolution_m": demo.axis("resolution_m"), "speed_mps": speed}
     for i, p in enumerate(planes):
         scalars[f"success_{p}"] = float(s[i].mean())
         scalars[f"success_{p}_cmd_reaches_goal"] = (float(s[i][:, :, reachable].mean())
                                                       if reachable.any() else float("nan"))
         arrays[f"success_vs_speed_{p}"] = s[i].mean(axis=(0, 1, 3))
         arrays[f"fell_vs_speed_{p}"] = fell[i].mean(axis=(0, 1, 3))
+        scalars[f"fell_{p}"] = float(fell[i].mean())
+        arrays[f"fall_cause_counts_{p}"] = np.bincount(cause[i][fell[i]], minlength=len(rewards.TERMINATION_CAUSES))
         scalars[f"range_{p}"] = float(cell_range[i].mean())
         arrays[f"range_vs_amplitude_{p}"] = cell_range[i].mean(axis=(0, 2))
         arrays[f"range_vs_amplitude_resolution_{p}"] = cell_range[i].mean(axis=2)
@@ -314,7 +320,7 @@ def make_demos(names=DEMOS, quick: bool = False, trials: int | None = None) -> l
             speeds = np.array([1.2]) if quick else np.linspace(0.2, 2.0, 10)
             out.append(Demo("noisy", "noisy", (("plane", planes), ("resolution_m", res), ("amplitude_m", amps),
                                                ("speed_mps", speeds), tr(1 if quick else 3)),
-                            duration_s=M.TIME_LIMIT_S, stop_on_goal=True,
+                            duration_s=M.TIME_LIMIT_S, stop_on_goal=True, keep=("termination_cause",),
                             description="noisy planes NP0/NP1: reach 10 m within 20 s"))
         elif name == "tracking":
             prof = tracking_profile()

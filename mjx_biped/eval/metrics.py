@@ -8,12 +8,16 @@ after control step t (control step dt = ``EnvConfig.ctrl_dt_s``, 10 ms).
 * ``terminated``: 1.0 where the environment's termination rule holds after step t (``env.rewards.terminated``:
   torso pitch or torso height above the terrain under the torso outside the configured limits, or a non-finite
   state); 0.0 at index 0.
+* ``termination_cause``: which of those rules ended the step (``env.rewards.TERMINATION_CAUSES``: 1 pitch, 2
+  torso too low, 3 too high, 4 non-finite; 0 while running).
 
 Definitions (FACTS.md "Evaluation (authors' code)" where it gives one; our choices are marked):
 
 * **Fall**: the first step t >= 1 with ``terminated``; ``fall_step`` = that t, or ``T + 1`` when the trial
   never falls. Everything after a fall is ignored by every metric.
 * **Survival**: no fall within the first ``n_steps`` control steps.
+* **Fall cause**: ``termination_cause`` at the fall step (``fall_cause``). A "high" termination on a noisy
+  plane is a trough under the torso, not necessarily a fall; the noisy demo counts the causes of its falls.
 * **Mean speed** of a trial (velocity comparison): the torso's forward displacement between the end of the
   warm-up and the end of the episode divided by that time, ``(x[n] - x[w]) / ((n - w) dt)``. The first
   ``warmup_s`` seconds (our choice: 1 s, about one stride) are excluded, so the start from the reference pose
@@ -213,6 +217,15 @@ def fell_before_goal(x_m, terminated, n_steps, goal_m=GOAL_M) -> np.ndarray:
     n = _steps(n_steps, x.shape[1] - 1)
     f = fall_step(term)
     return (f <= n) & (f <= goal_step(x, goal_m))
+
+
+def fall_cause(terminated, cause) -> np.ndarray:
+    """The ``termination_cause`` code (``env.rewards.TERMINATION_CAUSES``) at each trial's fall step; 0 for a
+    trial that never fell. ``[N]`` int."""
+    term, c = _traces(terminated, cause, names=["terminated", "termination_cause"])
+    f = fall_step(term)
+    fell = f < term.shape[1]
+    return np.where(fell, c[np.arange(len(f)), np.minimum(f, term.shape[1] - 1)], 0).astype(np.int64)
 
 
 def done_for_goal(x_m, terminated, goal_m=GOAL_M) -> np.ndarray:

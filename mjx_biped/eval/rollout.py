@@ -34,8 +34,8 @@ holding the GIL), beside the first size's. On a GPU a control step of a small ba
 one's, so shrinking shortens the grid (docs/performance.md). A gather moves whole environments, so it changes no
 result beyond the batch-size round-off noted below.
 
-Recorded per step (after the step): ``x_m``, ``terminated`` (env metrics), ``speed_cmd_mps``, ``phase``
-(env info), ``qpos`` (MJX state); index 0 of every trace is the state after the reset. The environment keeps
+Recorded per step (after the step): ``x_m``, ``terminated`` (env metrics), ``speed_cmd_mps``, ``phase``,
+``termination_cause`` (env info), ``qpos`` (MJX state); index 0 of every trace is the state after the reset. The environment keeps
 stepping after a fall (there is no auto-reset); its ``done`` / truncation flags are ignored.
 The random key of trial i is ``fold_in(PRNGKey(seed), i)``: results do not depend on batching or padding,
 except through float32 round-off, which XLA's batched kernels make batch-size dependent and which walking
@@ -55,7 +55,7 @@ import numpy as np
 
 from mjx_biped.eval import metrics as M
 
-RECORD = ("x_m", "terminated", "speed_cmd_mps", "phase", "qpos")
+RECORD = ("x_m", "terminated", "speed_cmd_mps", "phase", "termination_cause", "qpos")
 RESET_KEYS = ("speed_profile_mps", "ramp_rad", "terrain_id", "terrain_amplitude_m")
 ALWAYS_KEPT = ("x_m", "terminated", "speed_cmd_mps")
 SEGMENT_STEPS = 100
@@ -556,7 +556,7 @@ def _n_policies(pargs) -> int:
 def record(state) -> dict:
     return {"x_m": state.metrics["x_m"], "terminated": state.metrics["terminated"],
             "speed_cmd_mps": state.info["speed_cmd_mps"], "phase": state.info["phase"],
-            "qpos": state.pipeline_state.qpos}
+            "termination_cause": state.info["termination_cause"], "qpos": state.pipeline_state.qpos}
 
 
 def _host(recs, keep) -> dict[str, np.ndarray]:

@@ -9,6 +9,7 @@ Saves are synchronous (the next update donates the training state's buffers).
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import jax
@@ -62,16 +63,87 @@ def latest_step(directory) -> int | None:
 
 def restore(directory, target, step: int | None = None):
     """Restore (train_state, config_dict, step). ``target``: a TrainState of the right structure and
-    shardings (e.g. a freshly initialised one); its values are not used."""
+    shardings (e.g. a freshly initialised one); its values are not used, except for arrays the checkpoint does
+    not have: a checkpoint written before a field was added to the state (e.g. a new entry of the
+    environments' ``info``) still resumes, those arrays taking the target's values, with a warning naming
+    them. Arrays of the checkpoint that the target lacks, or whose shapes differ, are an error."""
     with _manager(directory) as mngr:
         step = mngr.latest_step() if step is None else step
         if step is None:
             raise FileNotFoundError(f"no checkpoint in {directory}")
-        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, _fill_empty(target))
+        state_dir = Path(directory).resolve() / str(step) / "state"
+        abstract, missing = _abstract_from_saved(state_dir, target)
         out = mngr.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract),
                                                          config=ocp.args.JsonRestore()))
-    state = jax.tree.map(lambda t, r: t if getattr(t, "size", 1) == 0 else r, target, out["state"])
+    leaves, treedef = jax.tree_util.tree_flatten_with_path(target)
+    state = jax.tree_util.tree_unflatten(treedef, [
+        leaf if _key(path) in missing or getattr(leaf, "size", 1) == 0 else _at(out["state"], path)
+        for path, leaf in leaves])
+    if missing:
+        warnings.warn(f"checkpoint {state_dir.parent} has no {', '.join(sorted(missing))} (written before "
+                      f"{'these were' if len(missing) > 1 else 'this was'} part of the training state): "
+                      f"taken from the freshly initialised state", stacklevel=2)
     return state, out["config"], step
+
+
+def _key(path) -> str:
+    return ".".join(str(getattr(k, "name", getattr(k, "key", getattr(k, "idx", k)))) for k in path)
+
+
+def _at(tree, path):
+    """The node of a saved tree (nested dicts and lists, as Orbax reads it) at a target's key path; KeyError
+    where the saved tree has none."""
+    for k in path:
+        if isinstance(tree, (list, tuple)):
+            i = getattr(k, "idx", None)
+            if i is None or i >= len(tree):
+                raise KeyError(_key(path))
+            tree = tree[i]
+        else:
+            name = str(getattr(k, "name", getattr(k, "key", getattr(k, "idx", k))))
+            if not isinstance(tree, dict) or name not in tree:
+                raise KeyError(_key(path))
+            tree = tree[name]
+    return tree
+
+
+def _abstract_from_saved(state_dir: Path, target):
+    """The restore item in the saved tree's own structure (shapes and dtypes from the checkpoint, shardings
+    from ``target``), and the key paths of ``target``'s arrays that the checkpoint lacks."""
+    saved = ocp.StandardCheckpointer().metadata(state_dir).item_metadata
+    saved = saved.tree if hasattr(saved, "tree") else saved
+    item = jax.tree.map(lambda m: None, saved)          # same structure, filled below
+    missing, used = set(), set()
+    for path, leaf in jax.tree_util.tree_flatten_with_path(target)[0]:
+        try:
+            meta = _at(saved, path)
+        except KeyError:
+            missing.add(_key(path))
+            continue
+        used.add(_key(path))
+        if getattr(leaf, "size", 1) != 0 and tuple(meta.shape) != tuple(leaf.shape):
+            raise ValueError(f"checkpoint {state_dir.parent}: {_key(path)} has shape {tuple(meta.shape)}, the "
+                             f"training state expects {tuple(leaf.shape)} (a different configuration?)")
+        item = _set(item, path, jax.ShapeDtypeStruct(meta.shape, meta.dtype,
+                                                     sharding=getattr(leaf, "sharding", None)))
+    extra = sorted(_key(p) for p, _ in jax.tree_util.tree_flatten_with_path(saved)[0] if _key(p) not in used)
+    if extra:
+        raise ValueError(f"checkpoint {state_dir.parent} holds {', '.join(extra[:8])}"
+                         f"{' ...' if len(extra) > 8 else ''}, which the training state has no place for "
+                         f"(a different configuration or network?)")
+    return item, missing
+
+
+def _set(tree, path, value):
+    if not path:
+        return value
+    k, rest = path[0], path[1:]
+    if isinstance(tree, list):
+        tree = list(tree)
+        tree[k.idx] = _set(tree[k.idx], rest, value)
+        return tree
+    name = str(getattr(k, "name", getattr(k, "key", getattr(k, "idx", k))))
+    return {**tree, name: _set(tree[name], rest, value)}
 
 
 def _local_target(state_dir: Path):
