@@ -54,8 +54,7 @@ def rollout(policy, env, speeds, terrain_id, amplitude_m, n_steps, seed=0):
             m = nst.metrics
             sphere_z = nst.pipeline_state.geom_xpos[:, env.index.foot_geoms, 2]      # [B, 2 feet, 4 spheres]
             out = (m["x_m"], m["height_m"], m["pitch_rad"], m["terminated"], nst.info["termination_cause"],
-                   q[:, list(KNEES)],
-                   jnp.stack([m["force_right_n"], m["force_left_n"]], -1), sphere_z.min(-1))
+                   q[:, list(KNEES)], jnp.stack([m["force_right_n"], m["force_left_n"]], -1), sphere_z.min(-1))
             return (nst, c), out
         return jax.lax.scan(body, (state, carry), None, length=n_steps)[1]
     return [np.asarray(x) for x in run(state, policy.nets.initial_carry(B))]

@@ -35,8 +35,8 @@ one's, so shrinking shortens the grid (docs/performance.md). A gather moves whol
 result beyond the batch-size round-off noted below.
 
 Recorded per step (after the step): ``x_m``, ``terminated`` (env metrics), ``speed_cmd_mps``, ``phase``,
-``termination_cause`` (env info), ``qpos`` (MJX state); index 0 of every trace is the state after the reset. The environment keeps
-stepping after a fall (there is no auto-reset); its ``done`` / truncation flags are ignored.
+``termination_cause`` (env info), ``qpos`` (MJX state); index 0 of every trace is the state after the reset. The
+environment keeps stepping after a fall (there is no auto-reset); its ``done`` / truncation flags are ignored.
 The random key of trial i is ``fold_in(PRNGKey(seed), i)``: results do not depend on batching or padding,
 except through float32 round-off, which XLA's batched kernels make batch-size dependent and which walking
 dynamics amplify (in the fourth digit of a velocity MSE: docs/performance.md).

@@ -79,6 +79,10 @@ def restore(directory, target, step: int | None = None):
     state = jax.tree_util.tree_unflatten(treedef, [
         leaf if _key(path) in missing or getattr(leaf, "size", 1) == 0 else _at(out["state"], path)
         for path, leaf in leaves])
+    abstract_missing = sorted(_key(p) for p, leaf in leaves if _key(p) in missing and not hasattr(leaf, "device"))
+    if abstract_missing:
+        raise ValueError(f"checkpoint {state_dir.parent} has no {', '.join(abstract_missing)} and the target gives "
+                         f"only its shape: pass a freshly initialised state to take the values from")
     if missing:
         warnings.warn(f"checkpoint {state_dir.parent} has no {', '.join(sorted(missing))} (written before "
                       f"{'these were' if len(missing) > 1 else 'this was'} part of the training state): "
@@ -86,8 +90,13 @@ def restore(directory, target, step: int | None = None):
     return state, out["config"], step
 
 
+def _name(k) -> str:
+    """A key-path entry's name as Orbax writes it: a field name, a dict key or a sequence index."""
+    return str(getattr(k, "name", getattr(k, "key", getattr(k, "idx", k))))
+
+
 def _key(path) -> str:
-    return ".".join(str(getattr(k, "name", getattr(k, "key", getattr(k, "idx", k)))) for k in path)
+    return ".".join(_name(k) for k in path)
 
 
 def _at(tree, path):
@@ -100,10 +109,9 @@ def _at(tree, path):
                 raise KeyError(_key(path))
             tree = tree[i]
         else:
-            name = str(getattr(k, "name", getattr(k, "key", getattr(k, "idx", k))))
-            if not isinstance(tree, dict) or name not in tree:
+            if not isinstance(tree, dict) or _name(k) not in tree:
                 raise KeyError(_key(path))
-            tree = tree[name]
+            tree = tree[_name(k)]
     return tree
 
 
@@ -142,8 +150,7 @@ def _set(tree, path, value):
         tree = list(tree)
         tree[k.idx] = _set(tree[k.idx], rest, value)
         return tree
-    name = str(getattr(k, "name", getattr(k, "key", getattr(k, "idx", k))))
-    return {**tree, name: _set(tree[name], rest, value)}
+    return {**tree, _name(k): _set(tree[_name(k)], rest, value)}
 
 
 def _local_target(state_dir: Path):

@@ -220,9 +220,9 @@ SIZE_PRESET_RUN = {"gpu": dict(checkpoint_every_updates=25), "gpu-paper": dict(c
 # test's imitation limits in 4 of 4 seeds (the ankle in 3); ankle 0.5 alone passed 2 of 3 seeds and hip / knee
 # 1.25 with it 2 of 3, the failures leaning back (torso 5.2 and 9.3 deg). The torso term keeps the trunk up:
 # at 0.5 it passed 4 of 7 seeds (three by the ankle), at 0.25 5 of 6 with a Table 1 at least level on every
-# column. With the imitation weights raised, the paper's speed term (0.6) left the policies walking under the
-# command (velocity MSE 2.5 x the paper-weight policy's); at 1.0 the velocity MSE fell threefold with the
-# imitation kept (docs/training/README.md).
+# column. With the imitation weights raised, the paper's speed term (0.6) left the policies short of the
+# command (velocity MSE 0.015 over six seeds); at 1.0 it fell 2.5-fold, to 0.006, with the imitation kept
+# (5 of 6 seeds; docs/training/README.md).
 SIZE_PRESET_ENV = {"gpu-human": {"reward.imitation_pos_weights": [1.25, 1.25, 0.5], "reward.torso_pitch_weight": 0.25,
                                  "reward.speed_weight": 1.0}}
 
