@@ -36,7 +36,10 @@ KNEES = (2, 5)          # right / left knee among the seven joints of model.JOIN
 
 def rollout(policy, env, speeds, terrain_id, amplitude_m, n_steps, seed=0):
     """Per step [n_steps, B]: x, height, pitch, terminated, termination cause (``rewards.TERMINATION_CAUSES``),
-    knee angles [.., 2], foot forces [.., 2], each foot's lowest contact-sphere height [.., 2] (m, world z)."""
+    knee angles [.., 2], foot forces [.., 2], each foot's lowest contact-sphere height [.., 2] (m, world z),
+    the knees' policy actions [.., 2] (clipped to [-1, 1]: the fraction of the knee's max torque asked for)."""
+    actuated = list(model_lib.actuated_joints(env.config.torso_actuation))
+    knee_act = [actuated.index(k) for k in KNEES]
     B = len(speeds)
     keys = jax.random.split(jax.random.PRNGKey(seed), B)
     state = jax.vmap(lambda k, s: env.reset(k, speed_mps=s, terrain_id=terrain_id,
@@ -54,7 +57,8 @@ def rollout(policy, env, speeds, terrain_id, amplitude_m, n_steps, seed=0):
             m = nst.metrics
             sphere_z = nst.pipeline_state.geom_xpos[:, env.index.foot_geoms, 2]      # [B, 2 feet, 4 spheres]
             out = (m["x_m"], m["height_m"], m["pitch_rad"], m["terminated"], nst.info["termination_cause"],
-                   q[:, list(KNEES)], jnp.stack([m["force_right_n"], m["force_left_n"]], -1), sphere_z.min(-1))
+                   q[:, list(KNEES)], jnp.stack([m["force_right_n"], m["force_left_n"]], -1), sphere_z.min(-1),
+                   jnp.clip(a[:, knee_act], -1.0, 1.0))
             return (nst, c), out
         return jax.lax.scan(body, (state, carry), None, length=n_steps)[1]
     return [np.asarray(x) for x in run(state, policy.nets.initial_carry(B))]
@@ -103,7 +107,7 @@ def main(argv=None):
         cfg = suite.demo_env_config(pol, "noisy")
         env = BipedEnv(cfg)
         n = int(round(args.duration_s / env.dt))
-        x, _, pitch, term, cause, knee, force, foot_z = rollout(pol, env, speeds, tid, args.amplitude_m, n)
+        x, _, pitch, term, cause, knee, force, foot_z, knee_a = rollout(pol, env, speeds, tid, args.amplitude_m, n)
         fell_at = np.where(term.any(0), term.argmax(0), -1)
         reached = (x >= GOAL_M).any(0) & ((fell_at < 0) | (np.argmax(x >= GOAL_M, 0) < fell_at))
         print(f"{pol.label}: {args.plane} gamma {args.resolution_m} m, amplitude {100 * args.amplitude_m:.0f} cm, "
@@ -125,6 +129,10 @@ def main(argv=None):
               f"{np.degrees(pitch[alive]).mean():+.1f} deg (all steps alive); in the 0.5 s before a fall: stance knee "
               f"{np.nanmean(np.where(before[..., None] & stance, knee_deg, np.nan)) if fell.any() else float('nan'):+.1f}"
               f" deg, pitch {np.degrees(pitch[before]).mean() if fell.any() else float('nan'):+.1f} deg")
+        sat = np.abs(knee_a) >= 0.99                                   # [n, B, 2]: the knee at its torque limit
+        print(f"  stance knee at its torque limit: {np.nanmean(np.where(stance & alive[..., None], sat, np.nan)):.3f}"
+              f" of stance steps alive; in the 0.5 s before a fall "
+              f"{np.nanmean(np.where(before[..., None] & stance, sat, np.nan)) if fell.any() else float('nan'):.3f}")
         by_speed = [f"{s:.1f}: {fell[speeds == s].mean():.2f} / {reached[speeds == s].mean():.2f} / "
                     f"{np.mean(x[-1, speeds == s] - x[0, speeds == s]) / (n * env.dt):.2f}" for s in args.speeds_mps]
         print(f"  by speed (m/s: fell / reached 10 m / distance over the whole duration, m/s; a fallen trial stays "
