@@ -11,7 +11,7 @@ constant controls, so the ratio env/raw is the overhead of everything but the ph
     python bench/env_throughput.py --cholesky xla unrolled          # MJX's Cholesky solves against unrolled ones
     python bench/env_throughput.py --linesearch scan while          # MJX's line-search scan against a while_loop
     python bench/env_throughput.py --no-raw --trace /tmp/trace      # env rate only, plus a profiler trace per row
-    python bench/env_throughput.py --policy assets/checkpoints/config1_h100_15M --no-raw   # a trained policy acts
+    python bench/env_throughput.py --policy assets/archive/h100_gpu_paper/config1 --no-raw   # a trained policy acts
 
 Prints a table: num_envs, env steps/s, raw steps/s (both in 10 ms control steps), ratio, and the raw rate in
 1 ms physics steps, and the milliseconds per control step of the environment. Timings exclude compilation; each

@@ -12,7 +12,7 @@ environment scan in the variants between the two, one row each, same batch:
   G  E's segment called ``--chain`` times in a row, each from the last one's states (the grid's sequence
      without the bookkeeping between segments): ms per step of the first, the middle and the last call
 
-    python bench/step_gap.py --checkpoint assets/checkpoints/config1_h100_15M --num-envs 4800
+    python bench/step_gap.py --checkpoint assets/archive/h100_gpu_paper/config1 --num-envs 4800
 """
 
 from __future__ import annotations

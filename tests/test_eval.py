@@ -698,14 +698,15 @@ def test_every_shipped_checkpoint_loads_with_its_run_record():
     import jax.numpy as jnp
 
     from mjx_biped.eval import policy as P
-    from mjx_biped.ppo.configs import CONFIGS
+    from mjx_biped.ppo.configs import CONFIGS, split_variant
 
     found = P.find_checkpoints()
     assert len(found) >= 2, found
     obs = jax.random.normal(jax.random.PRNGKey(0), (4, 55))
     for path in found:
         pol = P.load(path)
-        assert pol.config.name in CONFIGS, path
+        # a configuration of the paper, or a variant of one with environment overrides of its own
+        assert split_variant(pol.config.name)[0] in CONFIGS, (path, pol.config.name)
         for f in ("config.json", "run.json", "metrics.csv", "training_curve.png"):
             assert (path / f).is_file(), (path, f)
         carry = pol.nets.initial_carry(4)
