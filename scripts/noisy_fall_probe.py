@@ -8,7 +8,9 @@ per-sphere ground planes) at each commanded speed, ``--trials`` episodes each (d
 per policy: the fraction that fell before 10 m; per fall, which termination criterion fired (|pitch| above its
 limit, torso too low or too high above the terrain under it; ``mjx_biped.env.rewards.terminated``) and where;
 and, over the steps before the falls and over all steps, the mean stance-knee angle and torso pitch (deg; knee
-flexion -, pitch + = leaning back), to set the falls beside the gait; and, per commanded speed, the swing foot's
+flexion -, pitch + = leaning back), to set the falls beside the gait; the fraction of those stance steps whose
+knee action asks for the knee's full torque (|action| >= 0.99: is a buckling knee at its actuator's limit?); and,
+per commanded speed, the swing foot's
 lift: the lowest contact sphere of the higher foot above that of the lower foot (cm; with ``--amplitude-m 0`` the
 noisy plane is the flat floor, so this is the gait's foot clearance), its 95th percentile over the steps after
 ``--warmup-s`` and before any fall (the peak of a swing) and its median over the steps where it exceeds 1 cm
