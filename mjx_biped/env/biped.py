@@ -390,8 +390,8 @@ class BipedEnv(Env):
         clearance = foot_pos[:, 2] - self.ground_height(info, foot_pos[:, 0])
 
         finite = jnp.all(jnp.isfinite(qpos)) & jnp.all(jnp.isfinite(qvel))
-        is_term = rew.terminated(height, pitch, cfg.reward) | ~finite
         cause = rew.termination_cause(height, pitch, finite, cfg.reward)
+        is_term = cause > 0
         terms = rew.terms(q_ref - q7[1:], qd_ref - qd7[1:], height, pitch, force, count, clearance, speed, v_cmd,
                           tau, cfg.reward)
         reward = rew.total(terms, info["progress"], is_term, cfg.reward)

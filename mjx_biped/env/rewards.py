@@ -51,8 +51,7 @@ def imitation(dq, dqd, pitch_rad, cfg) -> dict:
 
 def terminated(height_m, pitch_rad, cfg):
     """Early termination: |pitch| above its limit or the height outside the allowed range (bool)."""
-    lo, hi = cfg.terminate_height_range_m
-    return (jnp.abs(pitch_rad) > cfg.terminate_pitch_rad) | (height_m > hi) | (height_m < lo)
+    return termination_cause(height_m, pitch_rad, True, cfg) > 0
 
 
 # Why an episode ended early, as ``termination_cause`` codes (the index into this tuple): "high" is the torso
@@ -65,6 +64,7 @@ def termination_cause(height_m, pitch_rad, finite, cfg):
     """The first rule of ``TERMINATION_CAUSES`` that ends the episode (non-finite state, |pitch| over its
     limit, torso too low, too high), 0 where ``terminated`` does not hold and the state is finite (int32)."""
     lo, hi = cfg.terminate_height_range_m
+    finite = jnp.asarray(finite, bool)
     return jnp.select([~finite, jnp.abs(pitch_rad) > cfg.terminate_pitch_rad, height_m < lo, height_m > hi],
                       [4, 1, 2, 3], 0).astype(jnp.int32)
 
