@@ -15,7 +15,10 @@ horizontal position x. The robot spawns at x = 0 where every terrain has height 
   (steps ``clip(N(0, 1), -1, 1)`` times the amplitude), a natural cubic spline onto the 5 cm grid, and zero
   height on the flat start ``x <= FLAT_UNTIL_M`` around the spawn point. Realisation ``NP0`` uses seed 0,
   ``NP1`` seed 1 (each resolution its own stream from that seed); the amplitude (noise level, m) scales the
-  whole profile, so heights are exactly linear in it.
+  whole profile, so heights are exactly linear in it. ``TRAINING_REALISATIONS`` (seeds 100-103) are the same
+  kind of profile drawn from other seeds, for training on rough ground (``EnvConfig.terrain.rough_fraction``)
+  while NP0 / NP1, the evaluation's planes, stay unseen; their rows follow NP0 / NP1's in the environment's
+  table, so every NP0 / NP1 row keeps its ``terrain_id``.
   Two contact models for the noisy plane (``EnvConfig.terrain.noisy_contact``):
   - ``"planes"`` (default): the ground is the profile's polyline (the same surface as the height field).
     Every foot sphere gets a plane of its own, and before each physics step that plane is put tangent to the
@@ -53,7 +56,9 @@ GRID_X_M = X_START_M + DX_M * np.arange(N_SAMPLES)
 HFIELD = HFieldSpec(ncol=N_SAMPLES, dx_m=DX_M, x_start_m=X_START_M)
 
 RESOLUTIONS_M = (0.25, 0.5, 1.0, 2.0)
-REALISATIONS = {"NP0": 0, "NP1": 1}
+REALISATIONS = {"NP0": 0, "NP1": 1}                       # the evaluation's noisy planes (Table 1)
+TRAINING_REALISATIONS = {"TR0": 100, "TR1": 101, "TR2": 102, "TR3": 103}   # held out from the evaluation
+ALL_REALISATIONS = {**REALISATIONS, **TRAINING_REALISATIONS}
 AMPLITUDE_RANGE_M = (0.0, 0.20)
 
 
@@ -91,11 +96,12 @@ def noisy_plane_profile(seed: int, resolution_m: float, amplitude_m: float = 1.0
     return (amplitude_m * h).astype(np.float64)
 
 
-def noisy_plane_table() -> tuple[np.ndarray, tuple[tuple[str, float], ...]]:
+def noisy_plane_table(training: bool = False) -> tuple[np.ndarray, tuple[tuple[str, float], ...]]:
     """Unit-amplitude profiles of every (realisation, resolution): ``[len(REALISATIONS) * 4, N_SAMPLES]`` and
-    the (name, resolution_m) of each row. Row ``terrain_id(name, resolution_m)``."""
+    the (name, resolution_m) of each row, followed with ``training`` by the ``TRAINING_REALISATIONS``' rows
+    (``training_terrain_ids``). Row ``terrain_id(name, resolution_m)``."""
     rows, keys = [], []
-    for name, seed in REALISATIONS.items():
+    for name, seed in (ALL_REALISATIONS if training else REALISATIONS).items():
         for res in RESOLUTIONS_M:
             rows.append(noisy_plane_profile(seed, res, 1.0))
             keys.append((name, res))
@@ -103,12 +109,18 @@ def noisy_plane_table() -> tuple[np.ndarray, tuple[tuple[str, float], ...]]:
 
 
 def terrain_id(realisation: str, resolution_m: float) -> int:
-    """Row of ``noisy_plane_table`` for a realisation name ("NP0"/"NP1") and resolution."""
-    if realisation not in REALISATIONS:
-        raise ValueError(f"realisation {realisation!r} is not one of {sorted(REALISATIONS)}")
+    """Row of ``noisy_plane_table`` for a realisation name ("NP0"/"NP1", or a training one) and resolution."""
+    if realisation not in ALL_REALISATIONS:
+        raise ValueError(f"realisation {realisation!r} is not one of {sorted(ALL_REALISATIONS)}")
     if resolution_m not in RESOLUTIONS_M:
         raise ValueError(f"resolution_m={resolution_m} is not one of {RESOLUTIONS_M}")
-    return list(REALISATIONS).index(realisation) * len(RESOLUTIONS_M) + RESOLUTIONS_M.index(resolution_m)
+    return list(ALL_REALISATIONS).index(realisation) * len(RESOLUTIONS_M) + RESOLUTIONS_M.index(resolution_m)
+
+
+def training_terrain_ids() -> tuple[int, int]:
+    """``[first, last + 1)``: the rows of ``noisy_plane_table(training=True)`` that hold training realisations."""
+    first = len(REALISATIONS) * len(RESOLUTIONS_M)
+    return first, first + len(TRAINING_REALISATIONS) * len(RESOLUTIONS_M)
 
 
 def ground_height(x_m, ramp_rad=0.0, profile_m=None):

@@ -63,6 +63,11 @@ def noisy_envs():
     ({"reward.torso_pitch_exp_scale": 0.0}, "reward.torso_pitch_exp_scale"),
     ({"reward.speed_wieght": 1.0}, r"no field 'reward.speed_wieght'.*'reward.speed_weight'"),
     ({"terrain": "noisy", "solver_loop": "scan"}, "solver.loop='scan'"),   # the flat layout's names, checked
+    ({"terrain.rough_fraction": 0.5}, r"terrain.rough_fraction=0.5.*kind 'plane'"),
+    ({"terrain": {"kind": "noisy", "noisy_contact": "hfield", "rough_fraction": 0.5}}, r"contact 'hfield'"),
+    ({"terrain": {"kind": "noisy", "rough_fraction": 1.5}}, r"terrain.rough_fraction=1.5.*\[0, 1\]"),
+    ({"terrain": {"kind": "noisy", "rough_fraction": 0.5, "rough_amplitude_range_m": (0.0, 0.3)}},
+     r"terrain.rough_amplitude_range_m=\(0.0, 0.3\)"),
 ])
 def test_bad_config_raises(overrides, match):
     with pytest.raises(ValueError, match=match):
@@ -526,3 +531,41 @@ def test_noisy_planes_at_zero_amplitude_are_the_flat_floor_and_its_ramps(plane, 
                                np.broadcast_to(np.asarray(ramps), (steps, n)), rtol=1e-6)
     with pytest.raises(ValueError, match="hfield"):
         noisy_envs("hfield")[0].check_episode_params(ramp_rad=np.array([0.1]))
+
+
+def test_rough_ground_training_draw():
+    """Rough-ground training (``terrain.rough_fraction``): about that fraction of episodes on the training
+    realisations (never NP0 / NP1's rows) at amplitudes within the range and no ramp; the others on the paper's
+    ground (amplitude 0, ramps within +-5 deg); explicit terrain arguments replace the draw; the evaluation's
+    environment of such a policy draws nothing."""
+    env = BipedEnv(generator=GEN, terrain={"kind": "noisy", "rough_fraction": 0.3,
+                                           "rough_amplitude_range_m": (0.02, 0.08)})
+    assert env.config.terrain.ramp_range_deg == (-5.0, 5.0)
+    n = 400
+    draw = jax.jit(jax.vmap(lambda k: env._draw_rough(k, jax.random.uniform(k, (), minval=-0.08, maxval=0.08))))
+    ramp, tid, amp = (np.asarray(x) for x in draw(jax.random.split(jax.random.PRNGKey(3), n)))
+    first, stop = T.training_terrain_ids()
+    rough = amp > 0
+    assert abs(rough.mean() - 0.3) < 4 * np.sqrt(0.3 * 0.7 / n)
+    assert np.all((tid[rough] >= first) & (tid[rough] < stop)) and len(set(tid[rough])) > 8
+    assert np.all((amp[rough] >= 0.02) & (amp[rough] <= 0.08)) and np.all(ramp[rough] == 0.0)
+    assert np.all(amp[~rough] == 0.0) and np.abs(ramp[~rough]).max() > 0.02
+    other = BipedEnv(generator=GEN, terrain={"kind": "noisy", "rough_fraction": 0.6})   # a member's numbers, traced
+    member = jax.jit(jax.vmap(lambda k, f, r: other.with_member_values(
+        {"terrain.rough_fraction": f, "terrain.rough_amplitude_range_m": r})._draw_rough(
+            k, jax.random.uniform(k, (), minval=-0.08, maxval=0.08)), in_axes=(0, None, None)))
+    for a, b in zip(member(jax.random.split(jax.random.PRNGKey(3), n), 0.3, jnp.array([0.02, 0.08])),
+                    (ramp, tid, amp)):
+        np.testing.assert_allclose(np.asarray(a), b, rtol=1e-6)
+    table, keys = T.noisy_plane_table(training=True)
+    np.testing.assert_array_equal(table[:first], T.noisy_plane_table()[0])     # NP0 / NP1 keep their rows
+    assert keys[first][0] == "TR0" and np.abs(table[first:] - table[:first].mean(0)).max() > 0.5
+    s = env.reset(jax.random.PRNGKey(0), terrain_id=T.terrain_id("NP1", 1.0), terrain_amplitude_m=0.05)
+    assert int(s.info["terrain_id"]) == T.terrain_id("NP1", 1.0) and float(s.info["terrain_amplitude_m"]) == pytest.approx(0.05)
+
+    class _Policy:
+        label, env_overrides = "rough", {"terrain.kind": "noisy", "terrain.rough_fraction": 0.3}
+    from mjx_biped.eval import demos, suite
+    noisy = [d for d in demos.make_demos(("noisy",)) if d.name == "noisy"]
+    assert suite.env_config_for(_Policy, "noisy", noisy).terrain.rough_fraction == 0.0
+    assert suite.env_config_for(_Policy, "plane", noisy).terrain.kind == "plane"

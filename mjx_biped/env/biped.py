@@ -96,7 +96,7 @@ class BipedEnv(Env):
         self._plane_geoms = self.index.sphere_planes.reshape(-1)         # [8] or [0]
         self._legs = jnp.asarray(cfg.leg_lengths_m, jnp.float32)
         if cfg.terrain.kind == "noisy":
-            table, _ = terrain_lib.noisy_plane_table()
+            table, _ = terrain_lib.noisy_plane_table(training=True)
             self._terrain_table = jnp.asarray(table, jnp.float32)
             self._default_terrain_id = terrain_lib.terrain_id(cfg.terrain.noisy_realisation, cfg.terrain.noisy_resolution_m)
         else:
@@ -252,6 +252,23 @@ class BipedEnv(Env):
         span = jnp.where(window == 0, 1.0, jnp.minimum(window / period_s, 1.0))
         return jnp.where(cfg.reset.rsi, jax.random.uniform(rng, ()) * span, 0.0)
 
+    def _draw_rough(self, k_ramp, ramp_rad):
+        """Rough-ground training's draw (``TerrainConfig``): (ramp, terrain row, amplitude) of a rough episode
+        with probability ``rough_fraction``, else the plane episode's ``ramp_rad`` at amplitude 0; with
+        ``rough_fraction`` 0 the config's default noisy plane and amplitude. Jittable with the fraction and
+        range traced (population members). Its keys fold off the ramp's, so the other draws keep their streams."""
+        t = self.config.terrain
+        k_rough, k_row, k_amp = (jax.random.fold_in(k_ramp, i) for i in (1, 2, 3))
+        fraction = jnp.asarray(t.rough_fraction, jnp.float32)
+        rough = jax.random.uniform(k_rough, ()) < fraction
+        first, stop = terrain_lib.training_terrain_ids()
+        row = jax.random.randint(k_row, (), first, stop)
+        lo, hi = t.rough_amplitude_range_m
+        amp = jax.random.uniform(k_amp, (), minval=lo, maxval=hi)
+        plane_amp = jnp.where(fraction > 0, 0.0, t.noisy_amplitude_m)
+        return (jnp.where(rough, 0.0, ramp_rad), jnp.where(rough, row, self._default_terrain_id),
+                jnp.where(rough, amp, plane_amp))
+
     def reset(self, rng: jax.Array, speed_mps=None, ramp_rad=None, speed_profile_mps=None, terrain_id=None,
               terrain_amplitude_m=None, phase=None, progress=None) -> State:
         """Start an episode. Unbatched (vmap it); every keyword overrides the config's draw for this env:
@@ -275,6 +292,8 @@ class BipedEnv(Env):
             ramp_rad = jax.random.uniform(k_ramp, (), minval=lo, maxval=hi)
         if cfg.terrain.kind == "noisy" and not self._sphere_planes:
             ramp_rad = 0.0  # the height field is not tilted
+        if terrain_id is None and terrain_amplitude_m is None and self._sphere_planes:
+            ramp_rad, terrain_id, terrain_amplitude_m = self._draw_rough(k_ramp, ramp_rad)
         info = {
             "ramp_rad": jnp.asarray(ramp_rad, jnp.float32),
             "terrain_id": jnp.asarray(self._default_terrain_id if terrain_id is None else terrain_id, jnp.int32),

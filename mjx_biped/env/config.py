@@ -83,9 +83,18 @@ class CommandConfig:
 
 @dataclasses.dataclass(frozen=True)
 class TerrainConfig:
-    """The ground: a plane tilted per episode (ramps) or the noisy planes (height field NP0 / NP1)."""
+    """The ground: a plane tilted per episode (ramps) or the noisy planes (height field NP0 / NP1).
+
+    Rough-ground training (not in the paper, off by default): with ``kind="noisy"``, the "planes" contact and
+    ``rough_fraction`` p > 0, each episode is drawn at reset on a training realisation (``terrain.
+    TRAINING_REALISATIONS``, never NP0 / NP1), at a resolution ~ U{0.25, 0.5, 1, 2 m} and an amplitude ~
+    U(``rough_amplitude_range_m``), with probability p, and otherwise on the paper's ground (amplitude 0, a
+    ramp ~ U(``ramp_range_deg``), default (-5, 5) deg there). Explicit ``terrain_id`` / ``terrain_amplitude_m``
+    at reset (the evaluation) replace the draw."""
     kind: str = "plane"                      # "plane" (flat / ramps) | "noisy" (height field NP0/NP1)
     ramp_range_deg: Optional[tuple] = None   # ramp ~ U(range) per episode; default (-5, 5) plane, (0, 0) noisy
+    rough_fraction: float = 0.0              # fraction of episodes on rough training ground (kind "noisy")
+    rough_amplitude_range_m: tuple = (0.0, 0.09)   # their amplitude ~ U(range) (the noisy grid's 0-9 cm)
     noisy_realisation: str = "NP0"           # default noisy plane at reset (kind "noisy"), overridable per env
     noisy_resolution_m: float = 0.5
     noisy_amplitude_m: float = 0.05
@@ -194,8 +203,10 @@ class EnvConfig:
             raise ValueError(f"reward_preset={self.reward_preset!r} is not one of {REWARD_PRESETS}")
         fill = {p: v for p, v in _PRESET_VALUES[self.reward_preset].items() if config_tree.get(self, p) is None}
         if self.terrain.ramp_range_deg is None:
-            fill["terrain.ramp_range_deg"] = (0.0, 0.0) if self.terrain.kind == "noisy" else (-5.0, 5.0)
+            fill["terrain.ramp_range_deg"] = ((0.0, 0.0) if self.terrain.kind == "noisy" and not
+                                              self.terrain.rough_fraction > 0 else (-5.0, 5.0))
         for path in ("max_torque_nm", "command.speed_range_mps", "terrain.ramp_range_deg", "leg_lengths_m",
+                     "terrain.rough_amplitude_range_m",
                      "reward.imitation_pos_weights", "reward.imitation_vel_weights", "reward.alive_band_m",
                      "reward.terminate_height_range_m"):
             value = fill.get(path, config_tree.get(self, path))
@@ -227,8 +238,8 @@ class EnvConfig:
             fail("torque_filter_gain", self.torque_filter_gain, "a value in (0, 1]")
         if not self.episode_length_s >= self.ctrl_dt_s:
             fail("episode_length_s", self.episode_length_s, f">= ctrl_dt_s={self.ctrl_dt_s}")
-        for path in ("command.speed_range_mps", "terrain.ramp_range_deg", "reward.alive_band_m",
-                     "reward.terminate_height_range_m"):
+        for path in ("command.speed_range_mps", "terrain.ramp_range_deg", "terrain.rough_amplitude_range_m",
+                     "reward.alive_band_m", "reward.terminate_height_range_m"):
             v = config_tree.get(self, path)
             if len(v) != 2 or not v[0] <= v[1]:
                 fail(path, v, "a pair (low, high) with low <= high")
@@ -238,11 +249,21 @@ class EnvConfig:
         if any(abs(a) > terrain_lib.MAX_RAMP_DEG for a in t.ramp_range_deg):
             fail("terrain.ramp_range_deg", t.ramp_range_deg,
                  f"angles within [-{terrain_lib.MAX_RAMP_DEG}, {terrain_lib.MAX_RAMP_DEG}] deg")
-        if t.kind == "noisy" and t.ramp_range_deg != (0.0, 0.0):
+        if not 0.0 <= t.rough_fraction <= 1.0:
+            fail("terrain.rough_fraction", t.rough_fraction, "a fraction in [0, 1]")
+        if t.rough_fraction > 0 and (t.kind != "noisy" or t.noisy_contact != "planes"):
+            fail("terrain.rough_fraction", t.rough_fraction,
+                 f"0 unless terrain.kind='noisy' with noisy_contact='planes' (got kind {t.kind!r}, contact "
+                 f"{t.noisy_contact!r}): rough and plane episodes share the per-sphere planes")
+        lo, hi = terrain_lib.AMPLITUDE_RANGE_M
+        if not (lo <= t.rough_amplitude_range_m[0] and t.rough_amplitude_range_m[1] <= hi):
+            fail("terrain.rough_amplitude_range_m", t.rough_amplitude_range_m, f"amplitudes within [{lo}, {hi}] m")
+        if t.kind == "noisy" and t.ramp_range_deg != (0.0, 0.0) and not t.rough_fraction > 0:
             fail("terrain.ramp_range_deg", t.ramp_range_deg,
-                 "(0, 0) with terrain kind 'noisy' (noisy planes are not tilted)")
-        if t.noisy_realisation not in terrain_lib.REALISATIONS:
-            fail("terrain.noisy_realisation", t.noisy_realisation, f"one of {sorted(terrain_lib.REALISATIONS)}")
+                 "(0, 0) with terrain kind 'noisy' (noisy planes are not tilted; ramps there are for the plane "
+                 "episodes of rough-ground training, terrain.rough_fraction > 0)")
+        if t.noisy_realisation not in terrain_lib.ALL_REALISATIONS:
+            fail("terrain.noisy_realisation", t.noisy_realisation, f"one of {sorted(terrain_lib.ALL_REALISATIONS)}")
         if t.noisy_resolution_m not in terrain_lib.RESOLUTIONS_M:
             fail("terrain.noisy_resolution_m", t.noisy_resolution_m, f"one of {terrain_lib.RESOLUTIONS_M}")
         if t.noisy_contact not in terrain_lib.NOISY_CONTACTS:
@@ -315,6 +336,7 @@ MEMBER_DATA_FIELDS = (
     "reward.alive_band_m", "reward.terminate_pitch_rad", "reward.terminate_height_range_m",
     "reward.termination_reward", "reward.contact_weight", "reward.contact_force_threshold_n",
     "reward.swing_clearance_m",
+    "terrain.rough_fraction", "terrain.rough_amplitude_range_m",
     "reward.double_support_gain", "reward.swing_clearance_gain", "reward.stance_count_gain",
 )
 

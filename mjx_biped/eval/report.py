@@ -63,7 +63,8 @@ PAPER_TABLE1 = {
 # Our configuration names (mjx_biped.ppo.configs.CONFIGS) -> the paper's row.
 PAPER_ROW_OF = {"config1": "Configuration 1", "config2": "Configuration 2", "config3": "Configuration 3",
                 "decay025": "Configuration 1 (Decay alpha=0.25)", "decay05": "Configuration 1 (Decay alpha=0.5)",
-                "norsi": "Configuration 1 (No RSI)", "ppo_baseline": "PPO Baseline", "simbicon": "CMA-ES SIMBICON"}
+                "norsi": "Configuration 1 (No RSI)", "ppo_baseline": "PPO Baseline", "simbicon": "CMA-ES SIMBICON",
+                "config1_rough": "Configuration 1"}   # Configuration 1 trained on other ground (not in the paper)
 LOWER_IS_BETTER = {"velocity_mse"}
 
 

@@ -118,7 +118,7 @@ def env_config_for(policy, terrain: str, on, noisy_contact: str = "planes", solv
             knots = max(knots, len(d.profile_mps))
     try:
         over = config_tree.canonical(EnvConfig, policy.env_overrides)
-        over.update({"terrain.kind": terrain, "terrain.ramp_range_deg": (0.0, 0.0),
+        over.update({"terrain.kind": terrain, "terrain.ramp_range_deg": (0.0, 0.0), "terrain.rough_fraction": 0.0,
                      "episode_length_s": max(d.duration_s for d in on), "command.knots": knots,
                      "command.knot_dt_s": demos_lib.TRACKING_KNOT_DT_S, **(solver or {})})
         if terrain == "noisy":

@@ -183,6 +183,10 @@ CONFIGS: dict[str, tuple[NetworkConfig, dict, str]] = {
                      "PPO baseline: no imitation reward, references still observed"),
     "noref": (MLP_256, {"reward.imitation_reward": False, "reference_in_observation": False},
               "no reference: neither in the observation nor in the reward"),
+    # Not in the paper (which trains on flat ground and ramps only): half the episodes on rough training
+    # ground, never the evaluation's NP0 / NP1 (EnvConfig.terrain.rough_fraction; docs/training/README.md).
+    "config1_rough": (MLP_256, {"terrain.kind": "noisy", "terrain.rough_fraction": 0.5},
+                      "Configuration 1 trained on rough ground in half of the episodes (not in the paper)"),
 }
 
 # name -> PPOConfig field overrides (sizes only; hyper-parameters stay the paper's).
