@@ -559,9 +559,18 @@ def test_rough_ground_training_draw():
         np.testing.assert_allclose(np.asarray(a), b, rtol=1e-6)
     table, keys = T.noisy_plane_table(training=True)
     np.testing.assert_array_equal(table[:first], T.noisy_plane_table()[0])     # NP0 / NP1 keep their rows
-    assert keys[first][0] == "TR0" and np.abs(table[first:] - table[:first].mean(0)).max() > 0.5
+    assert keys[first][0] == "TR0" and len(table) == stop
+    gap = np.abs(table[first:, None] - table[None, :first]).max(axis=-1)          # [training rows, NP rows]
+    assert gap.min() > 0.5                                                        # no training row is an NP row
+    # the draw inside reset: no terrain arguments draws, explicit ones replace the draw
+    s = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(5), 16))
+    tid, amp, ramp = (np.asarray(s.info[k]) for k in ("terrain_id", "terrain_amplitude_m", "ramp_rad"))
+    rough = amp > 0
+    assert 0 < rough.sum() < 16 and np.all((tid[rough] >= first) & (ramp[rough] == 0.0))
+    assert np.all(tid[~rough] == env._default_terrain_id) and np.all(np.isfinite(np.asarray(s.obs)))
     s = env.reset(jax.random.PRNGKey(0), terrain_id=T.terrain_id("NP1", 1.0), terrain_amplitude_m=0.05)
-    assert int(s.info["terrain_id"]) == T.terrain_id("NP1", 1.0) and float(s.info["terrain_amplitude_m"]) == pytest.approx(0.05)
+    assert int(s.info["terrain_id"]) == T.terrain_id("NP1", 1.0)
+    assert float(s.info["terrain_amplitude_m"]) == pytest.approx(0.05)
 
     class _Policy:
         label, env_overrides = "rough", {"terrain.kind": "noisy", "terrain.rough_fraction": 0.3}
