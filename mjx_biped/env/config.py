@@ -255,9 +255,6 @@ class EnvConfig:
             fail("terrain.rough_fraction", t.rough_fraction,
                  f"0 unless terrain.kind='noisy' with noisy_contact='planes' (got kind {t.kind!r}, contact "
                  f"{t.noisy_contact!r}): rough and plane episodes share the per-sphere planes")
-        lo, hi = terrain_lib.AMPLITUDE_RANGE_M
-        if not (lo <= t.rough_amplitude_range_m[0] and t.rough_amplitude_range_m[1] <= hi):
-            fail("terrain.rough_amplitude_range_m", t.rough_amplitude_range_m, f"amplitudes within [{lo}, {hi}] m")
         if t.kind == "noisy" and t.ramp_range_deg != (0.0, 0.0) and not t.rough_fraction > 0:
             fail("terrain.ramp_range_deg", t.ramp_range_deg,
                  "(0, 0) with terrain kind 'noisy' (noisy planes are not tilted; ramps there are for the plane "
@@ -272,6 +269,8 @@ class EnvConfig:
         lo, hi = terrain_lib.AMPLITUDE_RANGE_M
         if not lo <= t.noisy_amplitude_m <= hi:
             fail("terrain.noisy_amplitude_m", t.noisy_amplitude_m, f"an amplitude in [{lo}, {hi}] m")
+        if not (lo <= t.rough_amplitude_range_m[0] and t.rough_amplitude_range_m[1] <= hi):
+            fail("terrain.rough_amplitude_range_m", t.rough_amplitude_range_m, f"amplitudes within [{lo}, {hi}] m")
         if s.loop not in mjx_solver.LOOPS:
             fail("solver.loop", s.loop, f"one of {mjx_solver.LOOPS} (see mjx_biped.mjx_solver)")
         if s.cholesky not in mjx_solver.CHOLESKY:
