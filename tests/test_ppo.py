@@ -584,8 +584,8 @@ def test_cli_trains_and_resumes_toy(tmp_path, capsys, monkeypatch):
 
 def test_auto_preset_is_the_imitating_recipe_on_a_gpu():
     """--preset auto: gpu-human (minibatch 256, 2-step unrolls, its reward changes) on a GPU backend, cpu-smoke
-    otherwise; 'cpu' is the CPU recipe at the paper's weights. The preset's environment overrides come after
-    the configuration's own and before the run's and the variant's, and only for the biped."""
+    otherwise; 'cpu' is the CPU recipe at the paper's weights. The preset's environment overrides come first,
+    then the configuration's own, the run's and the variant's, and only for the biped."""
     sys.path.insert(0, str(ROOT))
     import train as train_cli
     args = train_cli.parse_args(["--config", "config1"])[1]
@@ -601,6 +601,9 @@ def test_auto_preset_is_the_imitating_recipe_on_a_gpu():
     assert env.reward.speed_weight == 1.0
     decay = make_config("decay05", preset="gpu-human").env_overrides      # the configuration's own stays
     assert decay["reward.imitation_decay_alpha"] == 0.5 and decay["reward.torso_pitch_weight"] == 0.25
+    none = make_config("config1_torso_none", preset="gpu-human").env_overrides   # its own terms win
+    assert none == {"reward.imitation_pos_weights": [1.25, 1.25, 0.5], "reward.torso_pitch_weight": 0.5,
+                    "reward.speed_weight": 0.6, "torso_actuation": "none"}
     mine = make_config("config1+reward.torso_pitch_weight=0.0", preset="gpu-human",
                        env_overrides={"reward.imitation_pos_weights": [0.75, 0.75, 0.25]}).env_overrides
     assert mine == {"reward.imitation_pos_weights": [0.75, 0.75, 0.25], "reward.torso_pitch_weight": 0.0,

@@ -187,6 +187,13 @@ CONFIGS: dict[str, tuple[NetworkConfig, dict, str]] = {
     # ground, never the evaluation's NP0 / NP1 (EnvConfig.terrain.rough_fraction; docs/training/README.md).
     "config1_rough": (MLP_256, {"terrain.kind": "noisy", "terrain.rough_fraction": 0.5},
                       "Configuration 1 trained on rough ground in half of the episodes (not in the paper)"),
+    # Not in the paper: no external torque on the torso, so the trunk is balanced through the hips alone, as on
+    # a real robot. The speed and torso terms are the ones that walked on the GPU recipe (3 of 3 seeds, 2 of 3
+    # with imitation); the gpu-human values tuned for the "world" torque (speed 1.0, torso 0.25) walked in 1 of
+    # 3 and imitated in none (docs/training/README.md). A configuration's own values win over a preset's.
+    "config1_torso_none": (MLP_256, {"torso_actuation": "none", "reward.speed_weight": 0.6,
+                                     "reward.torso_pitch_weight": 0.5},
+                           "Configuration 1 with no external torso torque (balance through the hips; not in the paper)"),
 }
 
 # name -> PPOConfig field overrides (sizes only; hyper-parameters stay the paper's).
@@ -218,7 +225,7 @@ SIZE_PRESETS: dict[str, dict[str, Any]] = {
 SIZE_PRESET_RUN = {"gpu": dict(checkpoint_every_updates=25), "gpu-paper": dict(checkpoint_every_updates=25),
                    "gpu-human": dict(checkpoint_every_updates=229),
                    "cpu": dict(checkpoint_every_updates=20), "cpu-smoke": dict(checkpoint_every_updates=10)}
-# Biped environment overrides a preset brings (applied after the configuration's own, before the run's):
+# Biped environment overrides a preset brings (applied before the configuration's own and the run's):
 # ``gpu-human`` departs from the paper's imitation weights (hip, knee, ankle 0.75 / 0.75 / 0.25) and adds the
 # torso-upright term (not in the paper). At the paper's weights the 2-step-unroll recipes missed the walk
 # test's imitation limits in 4 of 4 seeds (the ankle in 3); ankle 0.5 alone passed 2 of 3 seeds and hip / knee
@@ -291,8 +298,9 @@ def make_config(name: str = "config1", preset: str | None = None, env: str = "bi
                 env_overrides: dict | None = None, ppo_overrides: dict | None = None,
                 network_overrides: dict | None = None, **run_overrides) -> TrainConfig:
     """Build a TrainConfig from a configuration/ablation name (or a variant name, ``split_variant``), a size
-    preset and explicit overrides. Environment overrides apply in the order: the configuration's own, then the
-    preset's (``SIZE_PRESET_ENV``, biped only), then ``env_overrides``, then the variant's."""
+    preset and explicit overrides. Environment overrides apply in the order: the preset's (``SIZE_PRESET_ENV``,
+    biped only), then the configuration's own (a field a configuration names keeps its value under every preset),
+    then ``env_overrides``, then the variant's."""
     base, variant_over = split_variant(name)
     if base not in CONFIGS:
         raise ConfigError(f"unknown configuration {base!r}" + (f" in {name!r}" if variant_over else "")
@@ -314,9 +322,8 @@ def make_config(name: str = "config1", preset: str | None = None, env: str = "bi
     bad = set(run_kw) - {f.name for f in dataclasses.fields(TrainConfig)}
     if bad:
         raise ConfigError(f"unknown run option(s) {sorted(bad)}")
-    eo = dict(env_over)
-    if env == "biped":
-        eo.update(SIZE_PRESET_ENV.get(preset, {}))
+    eo = dict(SIZE_PRESET_ENV.get(preset, {})) if env == "biped" else {}
+    eo.update(env_over)
     eo.update(env_overrides or {})
     eo.update(variant_over)
     cfg = TrainConfig(name=name, env=env, env_overrides=eo,
