@@ -186,14 +186,16 @@ CONFIGS: dict[str, tuple[NetworkConfig, dict, str]] = {
     # Not in the paper (which trains on flat ground and ramps only): half the episodes on rough training
     # ground, never the evaluation's NP0 / NP1 (EnvConfig.terrain.rough_fraction; docs/training/README.md).
     "config1_rough": (MLP_256, {"terrain.kind": "noisy", "terrain.rough_fraction": 0.5},
-                      "Configuration 1 trained on rough ground in half of the episodes (not in the paper)"),
+                      "Configuration 1 trained partly on rough ground (terrain.rough_fraction, default 0.5; "
+                      "not in the paper)"),
     # Not in the paper: no external torque on the torso, so the trunk is balanced through the hips alone, as on
     # a real robot. The speed and torso terms are the ones that walked on the GPU recipe (3 of 3 seeds, 2 of 3
     # with imitation); the gpu-human values tuned for the "world" torque (speed 1.0, torso 0.25) walked in 1 of
     # 3 and imitated in none (docs/training/README.md). A configuration's own values win over a preset's.
     "config1_torso_none": (MLP_256, {"torso_actuation": "none", "reward.speed_weight": 0.6,
                                      "reward.torso_pitch_weight": 0.5},
-                           "Configuration 1 with no external torso torque (balance through the hips; not in the paper)"),
+                           "Configuration 1 with no external torso torque (balance through the hips; "
+                           "not in the paper)"),
 }
 
 # name -> PPOConfig field overrides (sizes only; hyper-parameters stay the paper's).
