@@ -618,6 +618,24 @@ def test_auto_preset_is_the_imitating_recipe_on_a_gpu():
     assert (cpu.num_envs, cpu.unroll_length, cpu.minibatch_size, cpu.total_env_steps) == (256, 20, 256, 6_000_000)
 
 
+def test_shipped_torso_none_policies_are_the_named_configuration():
+    """The shipped torso-"none" policies were trained as a variant before ``config1_torso_none`` existed; their
+    recorded configuration (environment, network, PPO) is what ``config1_torso_none`` with ``gpu-human`` builds
+    now, so ``train.py --config config1_torso_none --seeds 0 1 2`` retrains them."""
+    from mjx_biped.ppo.population import env_config
+    named = make_config("config1_torso_none", preset="gpu-human")
+    dirs = sorted((ROOT / "assets" / "checkpoints").glob("config1_torso_none_gpu_seed*"))
+    assert [d.name[-1] for d in dirs] == ["0", "1", "2"], dirs
+    for d in dirs:
+        rec = json.loads((d / "config.json").read_text())
+        shipped = dataclasses.replace(named, env_overrides=rec["env_overrides"])
+        assert env_config(shipped) == env_config(named), d
+        assert env_config(named).torso_actuation == "none"
+        assert rec["network"] == json.loads(json.dumps(dataclasses.asdict(named.network))), d
+        ppo = dataclasses.asdict(named.ppo)
+        assert {k: rec["ppo"][k] for k in ppo} == json.loads(json.dumps(ppo)), d
+
+
 def test_large_cpu_batches_get_the_unrolled_cholesky(monkeypatch, capsys):
     """jaxlib's CPU LAPACK batch split can hang (mjx_solver.lapack_batch_can_hang): train.py then picks the
     unrolled solves for more than CPU_LAPACK_SAFE_BATCH environments per CPU device, says so and records it;
