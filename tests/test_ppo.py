@@ -621,16 +621,16 @@ def test_auto_preset_is_the_imitating_recipe_on_a_gpu():
 def test_shipped_torso_none_policies_are_the_named_configuration():
     """The shipped torso-"none" policies were trained as a variant before ``config1_torso_none`` existed; their
     recorded configuration (environment, network, PPO) is what ``config1_torso_none`` with ``gpu-human`` builds
-    now, so ``train.py --config config1_torso_none --seeds 0 1 2`` retrains them."""
+    now, so ``train.py --config config1_torso_none --seeds 0 1 2`` trains their recipe."""
     from mjx_biped.ppo.population import env_config
     named = make_config("config1_torso_none", preset="gpu-human")
+    assert env_config(named).torso_actuation == "none"
     dirs = sorted((ROOT / "assets" / "checkpoints").glob("config1_torso_none_gpu_seed*"))
     assert [d.name[-1] for d in dirs] == ["0", "1", "2"], dirs
     for d in dirs:
         rec = json.loads((d / "config.json").read_text())
         shipped = dataclasses.replace(named, env_overrides=rec["env_overrides"])
         assert env_config(shipped) == env_config(named), d
-        assert env_config(named).torso_actuation == "none"
         assert rec["network"] == json.loads(json.dumps(dataclasses.asdict(named.network))), d
         ppo = dataclasses.asdict(named.ppo)
         assert {k: rec["ppo"][k] for k in ppo} == json.loads(json.dumps(ppo)), d
