@@ -618,14 +618,22 @@ def test_auto_preset_is_the_imitating_recipe_on_a_gpu():
     assert (cpu.num_envs, cpu.unroll_length, cpu.minibatch_size, cpu.total_env_steps) == (256, 20, 256, 6_000_000)
 
 
-def test_shipped_torso_none_policies_are_the_named_configuration():
-    """The shipped torso-"none" policies were trained as a variant before ``config1_torso_none`` existed; their
-    recorded configuration (environment, network, PPO) is what ``config1_torso_none`` with ``gpu-human`` builds
-    now, so ``train.py --config config1_torso_none --seeds 0 1 2`` trains their recipe."""
+@pytest.mark.parametrize("prefix, name, total_env_steps", [
+    ("config1_torso_none_gpu_seed", "config1_torso_none", None),
+    ("config2_gpu_seed", "config2", 30_000_000),
+])
+def test_shipped_policies_are_their_named_configuration(prefix, name, total_env_steps):
+    """Shipped policies' recorded configuration (environment, network, PPO) is what their named configuration
+    with ``gpu-human`` builds now (and the step count their README line gives), so ``train.py --config NAME
+    --seeds 0 1 2 [--total-steps N]`` trains their recipe. The torso-"none" ones were trained as a variant
+    before ``config1_torso_none`` existed."""
     from mjx_biped.ppo.population import env_config
-    named = make_config("config1_torso_none", preset="gpu-human")
-    assert env_config(named).torso_actuation == "none"
-    dirs = sorted((ROOT / "assets" / "checkpoints").glob("config1_torso_none_gpu_seed*"))
+    named = make_config(name, preset="gpu-human")
+    if total_env_steps is not None:
+        named = dataclasses.replace(named, ppo=dataclasses.replace(named.ppo, total_env_steps=total_env_steps))
+    if name == "config1_torso_none":
+        assert env_config(named).torso_actuation == "none"
+    dirs = sorted((ROOT / "assets" / "checkpoints").glob(prefix + "*"))
     assert [d.name[-1] for d in dirs] == ["0", "1", "2"], dirs
     for d in dirs:
         rec = json.loads((d / "config.json").read_text())
