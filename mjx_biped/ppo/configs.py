@@ -174,7 +174,7 @@ LSTM_256_256 = NetworkConfig(kind="lstm", lstm_size=256, policy_hidden=(256,), v
 # name -> (network, environment-config overrides, description). Ablations are of Configuration 1 (paper §5).
 CONFIGS: dict[str, tuple[NetworkConfig, dict, str]] = {
     "config1": (MLP_256, {}, "Configuration 1: MLP 256x256 ReLU policy and value"),
-    # At the GPU default's 15 M steps it does not walk; at 30 M (--total-steps 30000000) all three seeds tried did.
+    # With the GPU default it needs twice the default step count to walk (docs/training/README.md).
     "config2": (LSTM_64_256, {}, "Configuration 2: LSTM 64 then dense 256 (policy and value); "
                                  "walks at 30 M steps (--total-steps 30000000), not at 15 M"),
     "config3": (LSTM_256_256, {}, "Configuration 3: LSTM 256 then dense 256 (policy and value)"),
