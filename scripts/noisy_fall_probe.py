@@ -16,6 +16,12 @@ noisy plane is the flat floor, so this is the gait's foot clearance), its 95th p
 ``--warmup-s`` and before any fall (the peak of a swing) and its median over the steps where it exceeds 1 cm
 (mid-swing), beside the same measures of the reference gait itself (its joint angles over one cycle with the torso
 upright, forward kinematics in MuJoCo C). A diagnostic, not a test.
+
+``--without-high-rule`` rolls every trial a second time with the "torso too high above the terrain under it"
+rule switched off (the upper limit of ``reward.terminate_height_range_m`` raised to 100 m; the evaluation keeps
+the rule) and reports, for the trials the rule ended, what they did next: reached 10 m, fell by another rule,
+or neither within the duration, and the torso's height above the terrain under it when the rule fired. The same
+seeds give the same trials, identical up to that step, so the comparison is per trial.
 """
 
 from __future__ import annotations
@@ -26,7 +32,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_biped import model as model_lib, terrain as terrain_lib
+from mjx_biped import config_tree, model as model_lib, terrain as terrain_lib
 from mjx_biped.env.biped import BipedEnv
 from mjx_biped.env.rewards import TERMINATION_CAUSES
 from mjx_biped.eval import policy as pol_lib, suite
@@ -66,6 +72,17 @@ def rollout(policy, env, speeds, terrain_id, amplitude_m, n_steps, seed=0):
     return [np.asarray(x) for x in run(state, policy.nets.initial_carry(B))]
 
 
+HIGH = TERMINATION_CAUSES.index("high")
+
+
+def fall_and_goal(x, term):
+    """(step of the first termination per trial, -1 if none ``[B]``; reached 10 m before any termination ``[B]``)
+    from ``x [n, B]`` and ``terminated [n, B]``."""
+    fell_at = np.where(term.any(0), term.argmax(0), -1)
+    reached = (x >= GOAL_M).any(0) & ((fell_at < 0) | (np.argmax(x >= GOAL_M, 0) < fell_at))
+    return fell_at, reached
+
+
 def lift_summary(lift_cm) -> str:
     """Peak (95th percentile) / mid-swing (median where above 1 cm) of a swing-foot lift series (cm)."""
     v = np.asarray(lift_cm).ravel()
@@ -101,6 +118,8 @@ def main(argv=None):
     ap.add_argument("--trials", type=int, default=4)
     ap.add_argument("--duration-s", type=float, default=20.0)
     ap.add_argument("--warmup-s", type=float, default=2.0)
+    ap.add_argument("--without-high-rule", action="store_true",
+                    help="also roll each trial with the torso-too-high termination off and compare (see above)")
     args = ap.parse_args(argv)
     speeds = np.repeat(np.asarray(args.speeds_mps, np.float32), args.trials)
     tid = terrain_lib.terrain_id(args.plane, args.resolution_m)
@@ -109,9 +128,9 @@ def main(argv=None):
         cfg = suite.demo_env_config(pol, "noisy")
         env = BipedEnv(cfg)
         n = int(round(args.duration_s / env.dt))
-        x, _, pitch, term, cause, knee, force, foot_z, knee_a = rollout(pol, env, speeds, tid, args.amplitude_m, n)
-        fell_at = np.where(term.any(0), term.argmax(0), -1)
-        reached = (x >= GOAL_M).any(0) & ((fell_at < 0) | (np.argmax(x >= GOAL_M, 0) < fell_at))
+        x, height, pitch, term, cause, knee, force, foot_z, knee_a = rollout(pol, env, speeds, tid,
+                                                                             args.amplitude_m, n)
+        fell_at, reached = fall_and_goal(x, term)
         print(f"{pol.label}: {args.plane} gamma {args.resolution_m} m, amplitude {100 * args.amplitude_m:.0f} cm, "
               f"{len(speeds)} trials")
         fell = (fell_at >= 0) & ~reached
@@ -145,6 +164,23 @@ def main(argv=None):
         ref = [f"{s:.1f}: {lift_summary(reference_lift_cm(env, s))}" for s in args.speeds_mps]
         print(f"  swing-foot lift by speed (m/s: peak / mid-swing cm): {', '.join(lift)}; "
               f"its reference: {', '.join(ref)}")
+        if args.without_high_rule:
+            high = fell & (cause[np.maximum(fell_at, 0), np.arange(len(speeds))] == HIGH)
+            lo = env.config.reward.terminate_height_range_m[0]
+            env_off = BipedEnv(config_tree.replace(cfg, {"reward.terminate_height_range_m": (lo, 100.0)}))
+            x2, _, _, term2, cause2, *_ = rollout(pol, env_off, speeds, tid, args.amplitude_m, n)
+            fell2, reached2 = fall_and_goal(x2, term2)
+            idx = np.flatnonzero(high)
+            h_fire = height[fell_at[idx], idx]
+            then_fell = idx[(fell2[idx] >= 0) & ~reached2[idx]]
+            other = {c: int((cause2[fell2[then_fell], then_fell] == k).sum())
+                     for k, c in enumerate(TERMINATION_CAUSES) if k > 0}
+            print(f"  without the torso-too-high rule: reached 10 m {reached2.mean():.2f} of all trials (with it "
+                  f"{reached.mean():.2f}); of the {idx.size} trials that rule ended, {reached2[idx].sum()} reach 10 m, "
+                  f"{then_fell.size} fall by another rule ({other}); torso height "
+                  f"above the terrain under it when the rule fired: median "
+                  f"{np.median(h_fire) if idx.size else float('nan'):.3f} m (limit "
+                  f"{env.config.reward.terminate_height_range_m[1]:.2f} m)")
 
 
 if __name__ == "__main__":
