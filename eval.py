@@ -55,6 +55,12 @@ def parse_args(argv=None):
                         "only in numbers such as the reference switch) as ONE batch per pool: much less time for "
                         "many checkpoints; each one's results equal its own evaluation up to float round-off")
     p.add_argument("--video-size", default="640x480", help="video WIDTHxHEIGHT (even, <= 640x480)")
+    p.add_argument("--env-override", action="append", default=[], metavar="PATH=VALUE",
+                   help="evaluate under a changed environment rule, over each policy's training environment "
+                        "(repeatable; JSON values), e.g. reward.terminate_height_range_m=[0.8,1.45], the authors' "
+                        "code's termination band; labels and groups gain '[eval PATH=VALUE]', so these results "
+                        "never stand in for the default evaluation's. The ground, durations and solver are the "
+                        "evaluation's own and cannot be overridden")
     advanced = cli.add_pool_arguments(p)
     advanced.add_argument("--compile-cache", metavar="DIR",
                    help="persistent XLA compilation cache: a second evaluation of the same setup skips compiling")
@@ -141,6 +147,13 @@ def main(argv=None) -> int:
 
     from mjx_biped import provenance
     from mjx_biped.eval import html_report, report, suite, video
+    from mjx_biped.ppo.configs import parse_env_override
+    try:
+        env_overrides = suite.eval_overrides([parse_env_override(item) for item in args.env_override])
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    tag = suite.override_tag(env_overrides)
 
     policies = []
     for kind, src in sources:
@@ -156,25 +169,26 @@ def main(argv=None) -> int:
         except (FileNotFoundError, ValueError) as e:
             print(f"error: {e}", file=sys.stderr)
             return 1
-    labels = suite.unique_labels([p.label for p in policies])
+    labels = suite.unique_labels([p.label + tag for p in policies])
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     cfg = suite.EvalConfig(demos=demos, quick=args.quick, trials=args.trials, seed=args.seed,
-                           max_batch=args.max_batch, progress=not args.no_progress, **cli.pool_options(args))
+                           max_batch=args.max_batch, progress=not args.no_progress, env_overrides=env_overrides,
+                           **cli.pool_options(args))
     try:
         cfg = cfg.resolved()
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
     provenance.write_run_info(out / "run_info.json", {
-        "eval": cfg.to_dict(), "policies": [{"label": l, "source": p.source, "group": p.group}
+        "eval": cfg.to_dict(), "policies": [{"label": l, "source": p.source, "group": p.group + tag}
                                             for l, p in zip(labels, policies)],
         "out": str(out), "mujoco_gl": os.environ.get("MUJOCO_GL")}, seed=args.seed)
     t0 = time.perf_counter()
     ev = suite.Evaluator(cfg)
     all_results = {}
-    relabelled = [_relabel(pol, label) for label, pol in zip(labels, policies)]
+    relabelled = [_relabel(pol, label, pol.group + tag) for label, pol in zip(labels, policies)]
     try:
         if args.batch_policies:
             groups = suite.batch_groups(relabelled)
@@ -196,7 +210,7 @@ def main(argv=None) -> int:
     print(md.read_text())
     print(f"total {time.perf_counter() - t0:.1f} s")
     provenance.write_run_info(out / "run_info.json", {
-        "eval": cfg.to_dict(), "policies": [{"label": l, "source": p.source, "group": p.group}
+        "eval": cfg.to_dict(), "policies": [{"label": l, "source": p.source, "group": p.group + tag}
                                             for l, p in zip(labels, policies)],
         "out": str(out), "mujoco_gl": os.environ.get("MUJOCO_GL"), "videos": video_notes,
         "timings_s": {l: r["_meta"]["timings_s"] for l, r in all_results.items()},
@@ -206,9 +220,9 @@ def main(argv=None) -> int:
     return 0
 
 
-def _relabel(pol, label):
+def _relabel(pol, label, group):
     import dataclasses
-    return dataclasses.replace(pol, label=label)
+    return dataclasses.replace(pol, label=label, group=group)
 
 
 def _videos(all_results, policies, labels, out_dir, size, video):

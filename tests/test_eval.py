@@ -365,6 +365,40 @@ def test_eval_cli_without_checkpoint_says_so(tmp_path, monkeypatch, capsys):
     assert "does not exist" in capsys.readouterr().err
 
 
+def test_eval_env_overrides_reach_the_rule_and_refuse_what_the_evaluation_sets(capsys):
+    """An evaluation override (``eval.py --env-override``) lands over the policy's training overrides and reaches
+    the termination rule; the labels' tag names it; paths the evaluation sets itself, and unknown paths, are
+    errors naming the path."""
+    from mjx_biped.env import rewards
+    from mjx_biped.eval import suite
+    import eval as eval_cli
+
+    class _Policy:
+        label, env_overrides = "p", {"reward.speed_weight": 0.6}
+    noisy = [d for d in D.make_demos(("noisy",)) if d.name == "noisy"]
+    over = suite.eval_overrides({"reward.terminate_height_range_m": [0.8, 1.45]})
+    assert over == (("reward.terminate_height_range_m", (0.8, 1.45)),)
+    default = suite.env_config_for(_Policy, "noisy", noisy)
+    changed = suite.env_config_for(_Policy, "noisy", noisy, overrides=over)
+    assert default.reward.terminate_height_range_m == (0.75, 1.25)        # the paper's band, the training one
+    assert changed.reward.terminate_height_range_m == (0.8, 1.45)
+    assert changed.reward.speed_weight == default.reward.speed_weight == 0.6
+    assert changed.terrain.kind == "noisy" and changed.episode_length_s == default.episode_length_s
+    # a torso 1.3 m above the terrain under it ends the episode under the paper's band, not under the authors'
+    high = rewards.TERMINATION_CAUSES.index("high")
+    assert int(rewards.termination_cause(1.3, 0.0, True, default.reward)) == high
+    assert int(rewards.termination_cause(1.3, 0.0, True, changed.reward)) == 0
+    assert suite.override_tag(over) == " [eval reward.terminate_height_range_m=[0.8,1.45]]"
+    assert suite.override_tag(()) == ""
+    for bad, named in (({"terrain.kind": "plane"}, "terrain.kind"), ({"solver.loop": "fixed"}, "solver.loop")):
+        with pytest.raises(ValueError, match=named.replace(".", r"\.")):
+            suite.eval_overrides(bad)
+    with pytest.raises(ValueError, match="no_such_field"):
+        suite.eval_overrides({"reward.no_such_field": 1})
+    assert eval_cli.main(["--env-override", "episode_length_s=3", "--untrained", "config1"]) == 2
+    assert "episode_length_s" in capsys.readouterr().err
+
+
 def test_gl_backend_only_for_rendering_and_egl_only_where_found():
     import eval as eval_cli
     assert eval_cli.gl_backend(("velocity", "noisy"), gpu=True, egl_found=False) is None
@@ -489,12 +523,14 @@ def test_combine_merges_one_policy_evaluated_in_parts(evaluated, tmp_path):
     whole = suite.load_results(stored)
     assert whole["_meta"]["fingerprint"] == evaluated["pol"].fingerprint() == evaluated["src"].fingerprint()
 
-    def part(name, demos, fingerprint=None):
+    def part(name, demos, fingerprint=None, env_overrides=None):
         d = tmp_path / name
         shutil.copytree(stored, d)
         doc = json.loads((d / "results.json").read_text())
         doc["demos"] = {k: v for k, v in doc["demos"].items() if k in demos}
         doc["fingerprint"] = fingerprint or doc["fingerprint"]
+        if env_overrides is not None:
+            doc["eval_config"]["env_overrides"] = env_overrides
         (d / "results.json").write_text(json.dumps(doc))
         return d
 
@@ -511,6 +547,11 @@ def test_combine_merges_one_policy_evaluated_in_parts(evaluated, tmp_path):
     other = part("other", ("joints", "walk"), fingerprint="0" * 64)
     assert len(combine.load_all([table, rest, other])) == 2
     assert len(combine.load_all([table, rest, table])) == 2
+    # the same weights evaluated under another rule (eval.py --env-override) are not a part of this evaluation
+    authors_rule = part("authors_rule", ("joints", "walk"),
+                        env_overrides=[["reward.terminate_height_range_m", [0.8, 1.45]]])
+    assert len(combine.load_all([table, authors_rule])) == 2
+    assert len(combine.load_all([table, rest])) == 1
 
 
 def test_commands_reach_each_trial_and_slots_do_not_matter(evaluated):

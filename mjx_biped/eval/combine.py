@@ -6,7 +6,8 @@ it) or one policy's folder (its ``results.json`` and ``<demo>.npz``). The polici
 ``eval.py`` does), one set of figures and one HTML page in OUT. Nothing is re-run: the values are the stored ones.
 
 One policy evaluated in parts - Table 1 on a GPU, the walk test and joints on a CPU - is one row: results with the
-same ``fingerprint`` (a hash of the weights, ``Policy.fingerprint``) and no demo in common are merged, so its
+same ``fingerprint`` (a hash of the weights, ``Policy.fingerprint``), the same evaluation env overrides
+(``eval.py --env-override``) and no demo in common are merged, so its
 imitation columns stand beside its Table-1 values. Results stored before fingerprints were recorded stay apart.
 """
 from __future__ import annotations
@@ -58,12 +59,22 @@ def _merged(a: dict, b: dict) -> dict:
             "_meta": meta}
 
 
+def _merge_key(res: dict):
+    """One policy evaluated under one environment: its fingerprint and the evaluation's env overrides
+    (``EvalConfig.env_overrides``; results under another rule are not parts of the default evaluation), or None
+    without a fingerprint."""
+    fp = res["_meta"].get("fingerprint")
+    over = (res["_meta"].get("eval_config") or {}).get("env_overrides") or ()
+    return (fp, repr([list(item) for item in over])) if fp else None
+
+
 def merge_same_policy(found: list[dict]) -> list[dict]:
-    """``found`` with the results of one policy (equal fingerprints) and disjoint demos merged (``_merged``), in
-    the order each policy first appears; results without a fingerprint, or sharing a demo, stay apart."""
+    """``found`` with the results of one policy (equal fingerprints, evaluated under the same env overrides) and
+    disjoint demos merged (``_merged``), in the order each policy first appears; results without a fingerprint,
+    or sharing a demo, stay apart."""
     out, index_of = [], {}
     for res in found:
-        fp = res["_meta"].get("fingerprint")
+        fp = _merge_key(res)
         j = index_of.get(fp) if fp else None
         if j is not None and not _demos(res) & _demos(out[j]):
             out[j] = _merged(out[j], res)

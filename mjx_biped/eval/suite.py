@@ -51,6 +51,9 @@ class EvalConfig:
     solver_loop: str = "while"            # MJX's solver loop (EnvConfig.solver.loop; "fixed": no GPU predicate reads)
     cholesky: str | None = None           # MJX's Cholesky solves (EnvConfig.solver.cholesky; None: "unrolled" on a GPU)
     linesearch: str = "scan"              # MJX's line-search loop (EnvConfig.solver.linesearch; "while": stops early)
+    # ((EnvConfig path, value), ...) applied over every policy's training environment (``env_config_for``): an
+    # evaluation under another rule, e.g. the authors' code's termination band; () = the training environment
+    env_overrides: tuple = ()
 
     def to_dict(self):
         return dataclasses.asdict(self)
@@ -106,18 +109,57 @@ def unique_labels(labels) -> list[str]:
     return out
 
 
-def env_config_for(policy, terrain: str, on, noisy_contact: str = "planes", solver: dict | None = None):
+# EnvConfig paths the evaluation sets itself (ground, durations, command knots; the solver through its own flags):
+# an evaluation override of one of them is refused (``eval_overrides``).
+EVAL_OWNED_PATHS = ("terrain.kind", "terrain.ramp_range_deg", "terrain.rough_fraction", "terrain.noisy_contact",
+                    "episode_length_s", "command.knots", "command.knot_dt_s")
+
+
+def eval_overrides(items) -> tuple:
+    """``EvalConfig.env_overrides`` from ``{path: value}`` or ``[(path, value), ...]``: paths made canonical
+    (any spelling ``EnvConfig`` accepts), lists made tuples; a path the evaluation sets itself
+    (``EVAL_OWNED_PATHS``, ``solver.*``) or one ``EnvConfig`` does not have is a ValueError naming it."""
+    from mjx_biped import config_tree
+    from mjx_biped.env.config import EnvConfig
+    items = dict(items or {})
+    try:
+        over = config_tree.canonical(EnvConfig, items)
+    except (TypeError, ValueError, KeyError) as e:
+        raise ValueError(f"evaluation env override {items}: {e}") from e
+    owned = sorted(k for k in over if k in EVAL_OWNED_PATHS or k.startswith("solver."))
+    if owned:
+        raise ValueError(f"evaluation env override of {owned}: the evaluation sets these itself (its demos' ground, "
+                         f"durations and commands; the solver through --solver-loop, --cholesky, --linesearch); "
+                         f"expected other EnvConfig paths, e.g. reward.terminate_height_range_m")
+    freeze = lambda v: tuple(freeze(x) for x in v) if isinstance(v, (list, tuple)) else v
+    return tuple((k, freeze(v)) for k, v in sorted(over.items()))
+
+
+def override_tag(env_overrides) -> str:
+    """The text that marks the labels and groups of an evaluation under ``EvalConfig.env_overrides``
+    ("" when there are none), so its results never stand in for those of the training environment."""
+    if not env_overrides:
+        return ""
+    fmt = lambda v: "[" + ",".join(fmt(x) for x in v) + "]" if isinstance(v, tuple) else f"{v}"
+    return " [eval " + ", ".join(f"{k}={fmt(v)}" for k, v in env_overrides) + "]"
+
+
+def env_config_for(policy, terrain: str, on, noisy_contact: str = "planes", solver: dict | None = None,
+                   overrides: tuple = ()):
     """The evaluation environment of ``terrain`` for ``policy``, long enough and with enough command knots
     for every demo in ``on`` (the demos that run on it); ``solver``: EnvConfig paths of MJX's solver
-    (``EvalConfig.solver_options``), MJX's own where absent."""
+    (``EvalConfig.solver_options``), MJX's own where absent; ``overrides``: ``EvalConfig.env_overrides``,
+    applied over the policy's training overrides."""
     from mjx_biped import config_tree
     from mjx_biped.env.config import EnvConfig
     knots = 1
     for d in on:
         if d.profile_mps is not None:
             knots = max(knots, len(d.profile_mps))
+    extra = dict(eval_overrides(overrides))
     try:
         over = config_tree.canonical(EnvConfig, policy.env_overrides)
+        over.update(extra)
         over.update({"terrain.kind": terrain, "terrain.ramp_range_deg": (0.0, 0.0), "terrain.rough_fraction": 0.0,
                      "episode_length_s": max(d.duration_s for d in on), "command.knots": knots,
                      "command.knot_dt_s": demos_lib.TRACKING_KNOT_DT_S, **(solver or {})})
@@ -125,8 +167,9 @@ def env_config_for(policy, terrain: str, on, noisy_contact: str = "planes", solv
             over["terrain.noisy_contact"] = noisy_contact
         return EnvConfig.build(over)
     except (TypeError, ValueError) as e:
-        raise ValueError(f"policy {policy.label!r}: its training env_overrides {policy.env_overrides} do not fit "
-                         f"this EnvConfig: {e}") from e
+        with_eval = f" with the evaluation's env overrides {extra}" if extra else ""
+        raise ValueError(f"policy {policy.label!r}: its training env_overrides {policy.env_overrides}{with_eval} do "
+                         f"not fit this EnvConfig: {e}") from e
 
 
 def demo_env_config(policy, demo_name: str):
@@ -262,7 +305,8 @@ class Evaluator:
         envs = {}
         for terrain in dict.fromkeys(t for t, _ in pools):
             on = [d for t, g in pools if t == terrain for d in g]
-            ecfgs = [env_config_for(p, terrain, on, cfg.noisy_contact, cfg.solver_options()) for p in policies]
+            ecfgs = [env_config_for(p, terrain, on, cfg.noisy_contact, cfg.solver_options(), cfg.env_overrides)
+                     for p in policies]
             varying = varying_fields(ecfgs) if P > 1 else ()
             envs[terrain] = (*self.env(ecfgs[0]), varying, member_values(ecfgs, varying))
             for meta, ecfg in zip(metas, ecfgs):
