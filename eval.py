@@ -181,14 +181,14 @@ def main(argv=None) -> int:
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
+    relabelled = [_relabel(pol, label, pol.group + tag) for label, pol in zip(labels, policies)]
     provenance.write_run_info(out / "run_info.json", {
-        "eval": cfg.to_dict(), "policies": [{"label": l, "source": p.source, "group": p.group + tag}
-                                            for l, p in zip(labels, policies)],
+        "eval": cfg.to_dict(), "policies": [{"label": p.label, "source": p.source, "group": p.group}
+                                            for p in relabelled],
         "out": str(out), "mujoco_gl": os.environ.get("MUJOCO_GL")}, seed=args.seed)
     t0 = time.perf_counter()
     ev = suite.Evaluator(cfg)
     all_results = {}
-    relabelled = [_relabel(pol, label, pol.group + tag) for label, pol in zip(labels, policies)]
     try:
         if args.batch_policies:
             groups = suite.batch_groups(relabelled)
@@ -210,8 +210,8 @@ def main(argv=None) -> int:
     print(md.read_text())
     print(f"total {time.perf_counter() - t0:.1f} s")
     provenance.write_run_info(out / "run_info.json", {
-        "eval": cfg.to_dict(), "policies": [{"label": l, "source": p.source, "group": p.group + tag}
-                                            for l, p in zip(labels, policies)],
+        "eval": cfg.to_dict(), "policies": [{"label": p.label, "source": p.source, "group": p.group}
+                                            for p in relabelled],
         "out": str(out), "mujoco_gl": os.environ.get("MUJOCO_GL"), "videos": video_notes,
         "timings_s": {l: r["_meta"]["timings_s"] for l, r in all_results.items()},
         "total_s": time.perf_counter() - t0}, seed=args.seed)
