@@ -9,7 +9,9 @@
 
 Writes under --out: report.html (everything below on one self-contained page), table1.md, table1.csv,
 figures/*.png, videos/<policy>/*.mp4, <policy>/results.json and <demo>.npz (per-cell results), run_info.json
-(this command's exact config, package versions, device, commit).
+(this command's exact config, package versions, device, commit). The per-policy files are written after every
+pool (``"partial": true`` in results.json until the end), so a run stopped part-way keeps the pools it finished:
+``python -m mjx_biped.eval.combine OUT DIR`` builds Table 1 from them.
 Demos: velocity, rotation, noisy, tracking, joints, videos, walk (mjx_biped/eval/demos.py defines the grids;
 mjx_biped/eval/metrics.py the metrics). Rendering: MUJOCO_GL=egl on a GPU machine, osmesa on CPU (package
 libosmesa6); chosen automatically when MUJOCO_GL is unset and the videos demo runs (egl only where libEGL is found).

@@ -511,6 +511,34 @@ def test_combine_rebuilds_table1_from_stored_results(evaluated, tmp_path, capsys
     assert "results.json" in capsys.readouterr().err
 
 
+def test_an_evaluation_stopped_part_way_keeps_the_pools_it_finished(evaluated, tmp_path, monkeypatch):
+    """A failure in the second pool (as a timeout would stop it) leaves the first pool's demos on disk, marked
+    partial, with the values of the complete evaluation (the fixture's compiled rollouts, the same seed); the
+    walk test, whose verdict needs the joints demo, is not written before the end."""
+    from mjx_biped.eval import rollout as ro_lib
+    from mjx_biped.eval import suite
+    ev, first = evaluated["ev"], []
+    real = ro_lib.Rollout.run_many
+
+    def stop_after_one_pool(self, group, *a, **k):
+        if first:
+            raise RuntimeError("stopped in the second pool (test)")
+        first.extend(d.name for d in group)
+        return real(self, group, *a, **k)
+    monkeypatch.setattr(ro_lib.Rollout, "run_many", stop_after_one_pool)
+    with pytest.raises(RuntimeError, match="second pool"):
+        ev.evaluate(evaluated["pol"], tmp_path / "out")
+    got = suite.load_results(tmp_path / "out")
+    assert got["_meta"]["partial"] is True
+    demos = {k for k in got if k != "_meta"}
+    assert demos == set(first) - {"walk"} and demos and len(demos) < len(ev.demos)
+    for name in demos:
+        for k, v in evaluated["res"][name]["scalars"].items():
+            assert got[name]["scalars"][k] == pytest.approx(v, abs=1e-6, nan_ok=True), (name, k)
+    # the complete evaluation's file has no partial mark
+    assert "partial" not in suite.load_results(evaluated["root"] / "out")["_meta"]
+
+
 def test_combine_merges_one_policy_evaluated_in_parts(evaluated, tmp_path):
     """The stored results split as by two eval.py runs of one checkpoint - Table 1's demos in one folder, the
     joints and walk demos in another - make one policy holding both parts' stored values (its Table-1 and

@@ -17,7 +17,8 @@ a pool costs about what its longest demo does alone, where separate pools pay th
 finish (``Rollout.run_many``, one compilation per size).
 
 Outputs under ``out/<policy slug>/``: ``<demo>.npz`` (the summary arrays) and ``results.json`` (scalars,
-timings per pool, the policy's source and config, the environment configs used).
+timings per pool, the policy's source and config, the environment configs used), written after every pool
+with ``"partial": true`` until the evaluation ends: an evaluation stopped part-way keeps the pools it finished.
 """
 
 from __future__ import annotations
@@ -285,13 +286,17 @@ class Evaluator:
             raise ValueError(f"{len(policies)} policies but {len(out_dirs)} output directories")
         results = [None] * len(policies)
         for group in batch_groups(policies):
-            for i, res in zip(group, self._evaluate_batch([policies[i] for i in group])):
+            for i, res in zip(group, self._evaluate_batch([policies[i] for i in group],
+                                                          [out_dirs[i] for i in group])):
                 results[i] = res
                 if out_dirs[i] is not None:
                     save(res, Path(out_dirs[i]))
         return results
 
-    def _evaluate_batch(self, policies) -> list[dict]:
+    def _evaluate_batch(self, policies, out_dirs=None) -> list[dict]:
+        """One batch of policies through every pool; after each pool, each policy's results so far are saved to
+        its ``out_dirs`` entry (``_save_partial``), so an evaluation stopped by a timeout keeps its finished
+        pools."""
         cfg = self.config.resolved()
         P = len(policies)
         pools = plan(self.demos, cfg.merge_table)
@@ -349,6 +354,9 @@ class Evaluator:
             tr0 = (out[0] if P > 1 else out)[group[0].name]
             self.log(f"  pool {name}: {pool_size(group) * P} trials ({P} polic{'y' if P == 1 else 'ies'}), "
                      f"batches {list(tr0['batches'])}, {tr0['segments']} segments in {tr0['wall_s']:.1f} s")
+            for out_dir, res, meta in zip(out_dirs or [None] * P, results, metas):
+                if out_dir is not None:
+                    _save_partial(res, meta, Path(out_dir))
         for policy, res, meta in zip(policies, results, metas):
             if "walk" in res:
                 verdict = demos_lib.walk_verdict(res["walk"]["scalars"], res.get("joints", {}).get("scalars"),
@@ -418,6 +426,15 @@ def save(results: dict, out_dir: Path) -> Path:
     tmp.write_text(json.dumps(doc, indent=1, default=_json_default))
     tmp.replace(out_dir / "results.json")
     return out_dir / "results.json"
+
+
+def _save_partial(results: dict, meta: dict, out_dir: Path) -> None:
+    """``save`` of the demos finished so far, with ``"partial": true`` in the metadata (the final ``save``
+    replaces it). The walk test waits for the end: its verdict needs the joints demo, which may come in a later
+    pool."""
+    done = {k: v for k, v in results.items() if k != "walk"}
+    if done:
+        save({**done, "_meta": {**meta, "partial": True}}, out_dir)
 
 
 def _json_default(o):
