@@ -511,7 +511,7 @@ def test_combine_rebuilds_table1_from_stored_results(evaluated, tmp_path, capsys
     assert "results.json" in capsys.readouterr().err
 
 
-def test_an_evaluation_stopped_part_way_keeps_the_pools_it_finished(evaluated, tmp_path, monkeypatch):
+def test_an_evaluation_stopped_part_way_keeps_the_pools_it_finished(evaluated, tmp_path, monkeypatch, capsys):
     """A failure in the second pool (as a timeout would stop it) leaves the first pool's demos on disk, marked
     partial, with the values of the complete evaluation (the fixture's compiled rollouts, the same seed); the
     walk test, whose verdict needs the joints demo, is not written before the end."""
@@ -535,8 +535,11 @@ def test_an_evaluation_stopped_part_way_keeps_the_pools_it_finished(evaluated, t
     for name in demos:
         for k, v in evaluated["res"][name]["scalars"].items():
             assert got[name]["scalars"][k] == pytest.approx(v, abs=1e-6, nan_ok=True), (name, k)
-    # the complete evaluation's file has no partial mark
+    # the complete evaluation's file has no partial mark; combine builds a table from the partial one and says so
     assert "partial" not in suite.load_results(evaluated["root"] / "out")["_meta"]
+    from mjx_biped.eval import combine
+    assert combine.main([str(tmp_path / "t"), str(tmp_path / "out")]) == 0
+    assert "partial result" in capsys.readouterr().err and (tmp_path / "t" / "table1.md").is_file()
 
 
 def test_combine_merges_one_policy_evaluated_in_parts(evaluated, tmp_path):

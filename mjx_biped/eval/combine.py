@@ -92,6 +92,9 @@ def load_all(paths) -> dict:
     for d in (d for path in paths for d in policy_dirs(path)):
         res = suite.load_results(d)
         res["_meta"].setdefault("policy", d.name)
+        if res["_meta"].get("partial"):
+            print(f"note: {d}: a partial result (its evaluation stopped before the end): only "
+                  f"{', '.join(sorted(_demos(res)))}", file=sys.stderr)
         found.append(res)
     found = merge_same_policy(found)
     labels = suite.unique_labels([res["_meta"]["policy"] for res in found])
