@@ -184,10 +184,10 @@ def main(argv=None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 1
     relabelled = [_relabel(pol, label, pol.group + tag) for label, pol in zip(labels, policies)]
-    provenance.write_run_info(out / "run_info.json", {
-        "eval": cfg.to_dict(), "policies": [{"label": p.label, "source": p.source, "group": p.group}
-                                            for p in relabelled],
-        "out": str(out), "mujoco_gl": os.environ.get("MUJOCO_GL")}, seed=args.seed)
+    run_info = {"eval": cfg.to_dict(), "policies": [{"label": p.label, "source": p.source, "group": p.group}
+                                                    for p in relabelled],
+                "out": str(out), "mujoco_gl": os.environ.get("MUJOCO_GL")}
+    provenance.write_run_info(out / "run_info.json", run_info, seed=args.seed)
     t0 = time.perf_counter()
     ev = suite.Evaluator(cfg)
     all_results = {}
@@ -212,9 +212,7 @@ def main(argv=None) -> int:
     print(md.read_text())
     print(f"total {time.perf_counter() - t0:.1f} s")
     provenance.write_run_info(out / "run_info.json", {
-        "eval": cfg.to_dict(), "policies": [{"label": p.label, "source": p.source, "group": p.group}
-                                            for p in relabelled],
-        "out": str(out), "mujoco_gl": os.environ.get("MUJOCO_GL"), "videos": video_notes,
+        **run_info, "videos": video_notes,
         "timings_s": {l: r["_meta"]["timings_s"] for l, r in all_results.items()},
         "total_s": time.perf_counter() - t0}, seed=args.seed)
     page = html_report.write(out)
