@@ -15,13 +15,12 @@ minibatch counts.
 from __future__ import annotations
 
 import argparse
-import csv
-import gzip
-import json
 import sys
 from pathlib import Path
 
 import numpy as np
+
+from mjx_biped.ppo import curves, runlog
 
 
 def epochs_computed(sgd_steps, kl_stopped, n_minibatches: int, num_epochs: int) -> np.ndarray:
@@ -30,20 +29,14 @@ def epochs_computed(sgd_steps, kl_stopped, n_minibatches: int, num_epochs: int) 
     return np.where(stopped, np.minimum(num_epochs, np.floor(sgd_steps / n_minibatches) + 1), num_epochs)
 
 
-def _read_metrics(path: Path) -> dict[str, np.ndarray]:
-    opener = gzip.open if path.suffix == ".gz" else open
-    with opener(path, "rt", newline="") as fh:
-        rows = list(csv.DictReader(fh))
-    if not rows or "sgd_steps" not in rows[0] or "kl_stopped" not in rows[0]:
-        raise ValueError(f"{path}: expected a metrics.csv with columns sgd_steps and kl_stopped")
-    return {k: np.array([float(r[k]) for r in rows]) for k in ("sgd_steps", "kl_stopped")}
-
-
-def _sizes(member_dir: Path) -> tuple[int, int]:
-    """(minibatches per epoch, epochs) of a member, from its config.json."""
-    ppo = json.loads((member_dir / "config.json").read_text())["ppo"]
-    samples = ppo["num_envs"] * ppo["unroll_length"]
-    return samples // ppo["minibatch_size"], ppo["num_epochs"]
+def _member_epochs(member_dir: Path) -> np.ndarray:
+    """Epochs computed per update by one member, from its metrics and config.json."""
+    m = curves.read_metrics(member_dir)
+    if "sgd_steps" not in m or "kl_stopped" not in m:
+        raise ValueError(f"{member_dir}: expected a metrics.csv with columns sgd_steps and kl_stopped")
+    ppo = runlog.read_config(member_dir)["ppo"]
+    n_minibatches = ppo["num_envs"] * ppo["unroll_length"] // ppo["minibatch_size"]
+    return epochs_computed(m["sgd_steps"], m["kl_stopped"], n_minibatches, ppo["num_epochs"])
 
 
 def population_epochs(run_dir: Path) -> dict:
@@ -52,12 +45,7 @@ def population_epochs(run_dir: Path) -> dict:
     if len(files) < 2:
         raise ValueError(f"{run_dir}: expected a population run directory (<name>/seed<k>/metrics.csv for 2 or "
                          f"more members), found {len(files)} member metrics file(s)")
-    per_member = {}
-    for f in files:
-        n_mb, n_ep = _sizes(f.parent)
-        m = _read_metrics(f)
-        per_member[f"{f.parent.parent.name}/{f.parent.name}"] = epochs_computed(m["sgd_steps"], m["kl_stopped"],
-                                                                               n_mb, n_ep)
+    per_member = {f"{f.parent.parent.name}/{f.parent.name}": _member_epochs(f.parent) for f in files}
     n = min(len(e) for e in per_member.values())
     stacked = np.stack([e[:n] for e in per_member.values()])
     return {"updates": n, "own": {k: float(e[:n].mean()) for k, e in per_member.items()},
